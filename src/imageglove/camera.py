@@ -115,10 +115,8 @@ class CameraModel:
         """Undistorted normalised image coordinates (x/z, y/z) of pixels, shape (N, 2)."""
         uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         if self._has_distortion:
-            xy = cv2.undistortPointsIter(
-                uv.reshape(-1, 1, 2), self.camera_matrix, self.dist_coeffs, None, None,
-                (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
-            )
+            xy = _undistort_iter(uv.reshape(-1, 1, 2), self.camera_matrix, self.dist_coeffs,
+                                 (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10))
             return xy.reshape(-1, 2)
         return np.column_stack(((uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy))
 
@@ -152,6 +150,15 @@ class CameraModel:
         K[0, 2] = k * (K[0, 2] + 0.5) - 0.5
         K[1, 2] = k * (K[1, 2] + 0.5) - 0.5
         return CameraModel(K, self.dist_coeffs, self.width * factor, self.height * factor)
+
+
+def _undistort_iter(src: np.ndarray, K: np.ndarray, d: np.ndarray, criteria: tuple
+                    ) -> np.ndarray:
+    """Iterate undistortion to convergence (OpenCV's default stops after 5 iterations):
+    OpenCV 4 spells it ``undistortPointsIter``, OpenCV 5 ``undistortPoints(..., criteria)``."""
+    if hasattr(cv2, "undistortPointsIter"):
+        return cv2.undistortPointsIter(src, K, d, None, None, criteria)
+    return cv2.undistortPoints(src, K, d, None, np.eye(3), np.eye(3), criteria)
 
 
 def default_camera(width: int = 640, height: int = 480) -> CameraModel:
@@ -188,7 +195,7 @@ def load_camera(path: str | Path) -> CameraModel:
                          "or run 'imageglove calibrate camera'")
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
+    except (cv2.error, SystemError) as exc:
         raise InputError(f"{p}: not a readable OpenCV FileStorage file ({_first_line(exc)})"
                          ) from None
     try:
