@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 import pytest
 
+import imageglove.marker as marker_module
 from imageglove.camera import CameraModel, default_camera
 from imageglove.errors import InputError
 from imageglove.glove import MarkerSpec
@@ -563,3 +564,31 @@ def test_marker_pose_validates(fields: dict, message: str) -> None:
             "reprojection_error_px": 0.1, "ambiguity_ratio": 2.0}
     with pytest.raises(InputError, match=message):
         MarkerPose(**{**good, **fields})
+
+
+def test_search_near_last_corners_then_the_whole_frame(rng: np.random.Generator,
+                                                       monkeypatch) -> None:
+    camera = default_camera()
+    detector = MarkerDetector(SPEC, camera)
+    frames = [marker_frame(camera, view(20.0, 450.0, offset_mm=off), rng)
+              for off in ((0.0, 0.0), (8.0, 5.0), (-150.0, -90.0))]
+    calls: list[tuple[int, int]] = []
+    real = marker_module.detect_corners
+
+    def spy(gray, aruco_detector, marker_id):
+        calls.append(gray.shape)
+        return real(gray, aruco_detector, marker_id)
+
+    monkeypatch.setattr(marker_module, "detect_corners", spy)
+    first = detector.detect(frames[0])
+    near = detector.detect(frames[1])  # small motion: found in the region alone
+    assert first is not None and near is not None
+    assert calls[0] == (camera.height, camera.width)
+    assert len(calls) == 2 and calls[1][0] * calls[1][1] < 0.25 * camera.width * camera.height
+    full = MarkerDetector(SPEC, camera).detect(frames[1])
+    assert full is not None
+    np.testing.assert_allclose(near.corners_px, full.corners_px, atol=1e-9)
+    far = detector.detect(frames[2])  # a jump out of the region: the whole frame again
+    assert far is not None and calls[-1] == (camera.height, camera.width)
+    np.testing.assert_allclose(far.corners_px, project_corners(
+        camera, view(20.0, 450.0, offset_mm=(-150.0, -90.0)), SPEC), atol=0.2)

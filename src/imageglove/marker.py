@@ -64,6 +64,9 @@ AMBIGUITY_RATIO_MAX = 3.0
 #: 0.1 % once the mirror's error must also exceed 0.5 px.
 AMBIGUITY_FLOOR_PX = 0.5
 
+#: The smallest margin (pixels) around last frame's marker searched first.
+ROI_MARGIN_MIN_PX = 24.0
+
 # Errors below this are zero for the ratio's denominator.
 _RMS_EPS_PX = 1e-9
 _HOMOGENEOUS_ROW = np.array([0.0, 0.0, 0.0, 1.0])
@@ -200,6 +203,30 @@ def detect_corners(gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetector,
     return max(found, key=lambda c: abs(_signed_area(c)))
 
 
+def detect_corners_near(gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetector,
+                        marker_id: int, last_corners_px: np.ndarray) -> np.ndarray | None:
+    """``detect_corners`` on the region around last frame's corners only.
+
+    The region is the corners' bounding box grown by one marker side (at least
+    ``ROI_MARGIN_MIN_PX``) on every side: a hand moving 1 m/s at 450 mm moves a 40 mm marker
+    by about half its side per 30 fps frame. Detection cost scales with the area searched,
+    and background clutter far from the hand no longer produces candidates, so this is
+    several times faster than the full frame on cluttered scenes. Returns None when the
+    marker is not in the region (the caller then searches the whole frame).
+    """
+    h, w = gray.shape
+    lo = last_corners_px.min(axis=0)
+    hi = last_corners_px.max(axis=0)
+    margin = max(float(np.max(hi - lo)), ROI_MARGIN_MIN_PX)
+    x0, y0 = (max(int(v), 0) for v in np.floor(lo - margin))
+    x1, y1 = int(min(np.ceil(hi[0] + margin) + 1, w)), int(min(np.ceil(hi[1] + margin) + 1, h))
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    found = detect_corners(np.ascontiguousarray(gray[y0:y1, x0:x1]), aruco_detector,
+                           marker_id)
+    return None if found is None else found + np.array([x0, y0], dtype=np.float64)
+
+
 def refine_corners(gray: np.ndarray, corners_px: np.ndarray, camera: CameraModel, *,
                    cells: int) -> np.ndarray:
     """Sub-pixel corners from lines fitted to the marker's four outer edges.
@@ -329,6 +356,7 @@ class MarkerDetector:
         self._aruco = make_aruco_detector(spec, threshold_window_px=threshold_window_px)
         self._cells = cells_per_side(spec)
         self._previous: MarkerPose | None = None
+        self._last_corners: np.ndarray | None = None
 
     @property
     def previous(self) -> MarkerPose | None:
@@ -338,6 +366,7 @@ class MarkerDetector:
     def reset(self) -> None:
         """Forget the previous pose."""
         self._previous = None
+        self._last_corners = None
 
     def detect(self, image: np.ndarray, *,
                previous: MarkerPose | None = None) -> MarkerPose | None:
@@ -360,7 +389,13 @@ class MarkerDetector:
             ``image`` of the wrong type, dtype, shape or size.
         """
         gray = _as_gray(image, self.camera)
-        corners = detect_corners(gray, self._aruco, self.spec.marker_id)
+        corners = None
+        if self._last_corners is not None:
+            corners = detect_corners_near(gray, self._aruco, self.spec.marker_id,
+                                          self._last_corners)
+        if corners is None:
+            corners = detect_corners(gray, self._aruco, self.spec.marker_id)
+        self._last_corners = corners
         if corners is None:
             return None
         if self.refine is CornerRefinement.EDGES:
