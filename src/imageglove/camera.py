@@ -99,7 +99,7 @@ class CameraModel:
         """
         p = np.asarray(points_camera, dtype=np.float64)
         single = p.ndim == 1
-        p = p.reshape(-1, 3)
+        p = np.ascontiguousarray(p.reshape(-1, 3))  # cv2.projectPoints needs contiguous rows
         if self._has_distortion:
             uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self.camera_matrix,
                                       self.dist_coeffs)

@@ -1,0 +1,339 @@
+"""Scripted hand motions: the thesis's four experiments (§5) with exact joint angles and
+palm poses.
+
+- ``fist`` (グー): open → fist → open. Each finger follows its coupling
+  (``DigitModel.coupled_angles``: PIP drives MCP and DIP), the little finger a little ahead
+  of the index; the thumb closes over the index and middle fingers.
+- ``scissors`` (チョキ): index and middle stay extended and spread into a V, ring and little
+  curl, the thumb folds over them; then back to open.
+- ``open`` (パー): a flat hand with small natural motion.
+- ``free``: every one of the 20 joints moves smoothly and on its own inside its limits,
+  MCP and DIP departing from the coupling by up to ±15° and ±10°; the palm translates and
+  turns, its distance from the camera ranging over ``2/3 … 14/9 × distance_mm``
+  (300–700 mm for the default 450 mm).
+
+The palm faces the camera (the marker toward it) with natural tilts, and the marker stays
+in view of a camera with the default field of view (56° horizontally) or wider. For the fist
+and the scissors the hand is tilted back (fingertips away from the camera) so that the
+camera looks from the wrist side, under the curled fingers, at the marker low on the palm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from imageglove.errors import InputError
+from imageglove.glove import GloveProfile
+from imageglove.hand import DigitModel
+
+
+class MotionName(str, Enum):
+    """The thesis's four experiments (§5)."""
+
+    FIST = "fist"
+    SCISSORS = "scissors"
+    OPEN = "open"
+    FREE = "free"
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A motion sampled at frame times.
+
+    Parameters
+    ----------
+    name : which experiment
+    timestamps_s : (N,) float64, seconds, from 0, increasing
+    T_camera_palm : (N, 4, 4) float64, mm; the palm (marker) frame in the camera frame
+    angles_rad : (N, 5, 4) float64, radians; anatomical, ``DIGITS`` × chain order, inside
+        the glove's joint limits
+    """
+
+    name: MotionName
+    timestamps_s: np.ndarray
+    T_camera_palm: np.ndarray
+    angles_rad: np.ndarray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.timestamps_s, dtype=np.float64)
+        T = np.asarray(self.T_camera_palm, dtype=np.float64)
+        a = np.asarray(self.angles_rad, dtype=np.float64)
+        n = t.shape[0] if t.ndim == 1 else -1
+        if n < 1 or T.shape != (n, 4, 4) or a.shape != (n, 5, 4):
+            raise InputError(f"Motion: expected timestamps (N,), T_camera_palm (N, 4, 4) and "
+                             f"angles (N, 5, 4); got {t.shape}, {T.shape}, {a.shape}")
+        if np.any(np.diff(t) <= 0):
+            raise InputError("Motion: timestamps_s must increase")
+        for value in (t, T, a):
+            value.setflags(write=False)
+        object.__setattr__(self, "name", MotionName(self.name))
+        object.__setattr__(self, "timestamps_s", t)
+        object.__setattr__(self, "T_camera_palm", T)
+        object.__setattr__(self, "angles_rad", a)
+
+    def __len__(self) -> int:
+        return len(self.timestamps_s)
+
+
+def make_motion(name: MotionName | str, glove: GloveProfile, *, n_frames: int = 90,
+                fps: float = 30.0, distance_mm: float = 450.0,
+                rng: np.random.Generator) -> Motion:
+    """Script one of the four experiments for a glove.
+
+    Parameters
+    ----------
+    name : ``MotionName`` or its value (``"fist"``, ``"scissors"``, ``"open"``, ``"free"``)
+    glove : the glove whose joint limits and couplings the motion follows
+    n_frames : number of frames (>= 2); the scripted gestures span them all
+    fps : frame rate, Hz
+    distance_mm : distance of the marker from the camera (the centre of the free motion's
+        range)
+    rng : source of the motion's natural variation; the same seed gives the same motion
+
+    Returns
+    -------
+    Motion
+
+    Raises
+    ------
+    InputError
+        An unknown name or a non-positive frame count, rate or distance.
+    """
+    try:
+        motion = MotionName(name)
+    except ValueError:
+        choices = ", ".join(m.value for m in MotionName)
+        raise InputError(f"unknown motion {name!r}; choose one of {choices}") from None
+    if int(n_frames) != n_frames or n_frames < 2:
+        raise InputError(f"n_frames must be a whole number >= 2, got {n_frames}")
+    if not (fps > 0 and np.isfinite(fps)):
+        raise InputError(f"fps must be positive, got {fps}")
+    if not (distance_mm > 0 and np.isfinite(distance_mm)):
+        raise InputError(f"distance_mm must be positive, got {distance_mm}")
+    t = np.arange(int(n_frames)) / float(fps)
+    angles, poses = _SCRIPTS[motion](glove, t, float(distance_mm), rng)
+    limits = glove.hand.limits_rad()
+    return Motion(name=motion, timestamps_s=t, T_camera_palm=poses,
+                  angles_rad=np.clip(angles, limits[..., 0], limits[..., 1]))
+
+
+# --------------------------------------------------------------------------- building blocks
+
+
+def _ease(x: np.ndarray) -> np.ndarray:
+    """0 → 1 with zero slope at both ends (half a cosine), x clipped to [0, 1]."""
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(x, 0.0, 1.0))
+
+
+def _gesture(u: np.ndarray, lead: float) -> np.ndarray:
+    """0 → 1 → 0 over normalised time ``u`` in [0, 1]: close, hold, open.
+
+    ``lead`` (0 … 0.1 of the motion) starts and ends the gesture earlier for a digit.
+    """
+    w = 0.9 * u + lead
+    return _ease((w - 0.1) / 0.35) * _ease((0.9 - w) / 0.35)
+
+
+def _smooth_noise(rng: np.random.Generator, t: np.ndarray, shape: tuple[int, ...], *,
+                  f_lo: float = 0.12, f_hi: float = 0.45) -> np.ndarray:
+    """Smooth random signals in [-1, 1], shape ``(len(t),) + shape``: each a sum of three
+    sinusoids of random frequency (Hz) and phase, scaled so that its largest magnitude
+    over ``t`` is 1 (short motions still reach the ends of their ranges)."""
+    freq = rng.uniform(f_lo, f_hi, (3,) + shape)
+    phase = rng.uniform(0.0, 2.0 * np.pi, (3,) + shape)
+    weight = rng.uniform(0.5, 1.0, (3,) + shape)
+    tt = t.reshape((1, -1) + (1,) * len(shape))
+    s = np.sum(weight[:, None] * np.sin(2.0 * np.pi * freq[:, None] * tt + phase[:, None]),
+               axis=0)
+    return s / np.maximum(np.abs(s).max(axis=0), 1e-9)
+
+
+def _in_range(signal: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """A signal in [-1, 1] mapped onto [lo, hi]."""
+    return lo + (hi - lo) * 0.5 * (signal + 1.0)
+
+
+def _rotation(axis: str, angle_rad: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations about a coordinate axis."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    one, zero = np.ones_like(c), np.zeros_like(c)
+    rows = {"x": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
+            "y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
+            "z": [[c, -s, zero], [s, c, zero], [zero, zero, one]]}[axis]
+    return np.moveaxis(np.array(rows), (0, 1), (-2, -1))
+
+
+@dataclass(frozen=True)
+class _PalmPath:
+    """A palm pose per frame, in camera angles: where the hand is and how it is turned.
+
+    ``depth_mm``: the marker's depth; ``aim_rad`` (N, 2): horizontal and vertical angle of
+    the hand's centre from the optical axis; ``back_rad``: tilt of the fingertips away from
+    the camera; ``yaw_rad``: turn about the palm's long axis; ``roll_rad``: turn in the
+    image plane.
+    """
+
+    depth_mm: np.ndarray
+    aim_rad: np.ndarray
+    back_rad: np.ndarray
+    yaw_rad: np.ndarray
+    roll_rad: np.ndarray
+
+    def poses(self, glove: GloveProfile) -> np.ndarray:
+        """(N, 4, 4) ``T_camera_palm``: the palm faces the camera (its z against the optical
+        axis, its y up the image), then turns by roll, tilt and yaw in its own frame."""
+        facing = np.diag([1.0, -1.0, -1.0])  # marker upright, facing the camera
+        R = (facing @ _rotation("z", self.roll_rad) @ _rotation("x", -self.back_rad)
+             @ _rotation("y", self.yaw_rad))
+        # The hand's centre, a third of the way from the wrist to the fingertips.
+        centre_palm = np.array([0.0, 0.3 * glove.hand_length_mm, 0.0])
+        direction = np.column_stack([np.tan(self.aim_rad), np.ones(len(self.depth_mm))])
+        T = np.tile(np.eye(4), (len(self.depth_mm), 1, 1))
+        T[:, :3, :3] = R
+        centre_camera = direction * self.depth_mm[:, None]
+        T[:, :3, 3] = centre_camera - R @ centre_palm
+        # Depth is the marker's: slide along the ray until the marker sits at depth_mm.
+        T[:, :3, 3] *= (self.depth_mm / T[:, 2, 3])[:, None]
+        return T
+
+
+def _open_angles(glove: GloveProfile, n: int) -> np.ndarray:
+    """(n, 5, 4) radians: a relaxed open hand, fingers spread a little, thumb out."""
+    spread = np.radians([0.0, 5.0, 0.0, -4.0, -8.0])
+    a = np.zeros((n, 5, 4))
+    for i, digit in enumerate(glove.hand.digits[1:], start=1):
+        a[:, i] = digit.coupled_angles(np.full(n, np.radians(4.0)), spread[i])
+    a[:, 0] = np.radians([35.0, 10.0, 8.0, 8.0])
+    return a
+
+
+def _curl(digit: DigitModel, amount: np.ndarray, pip_max_rad: float,
+          abduction_rad: np.ndarray) -> np.ndarray:
+    """(n, 4) a finger on its coupling curve: PIP = amount · pip_max."""
+    return digit.coupled_angles(np.clip(amount, 0.0, 1.0) * pip_max_rad, abduction_rad)
+
+
+def _tilted_path(t: np.ndarray, distance_mm: float, rng: np.random.Generator, *,
+                 back_deg: float, sway_deg: float) -> _PalmPath:
+    """A palm held in front of the camera at ``back_deg`` of tilt with gentle sway."""
+    n = len(t)
+    sway = _smooth_noise(rng, t, (6,), f_lo=0.1, f_hi=0.35)
+    return _PalmPath(
+        depth_mm=distance_mm * (1.0 + 0.03 * sway[:, 0]),
+        aim_rad=np.radians(np.column_stack([2.0 * sway[:, 1], -3.0 + 1.5 * sway[:, 2]])),
+        back_rad=np.radians(np.full(n, back_deg) + 0.3 * sway_deg * sway[:, 3]),
+        yaw_rad=np.radians(sway_deg * sway[:, 4]),
+        roll_rad=np.radians(0.6 * sway_deg * sway[:, 5]),
+    )
+
+
+# --------------------------------------------------------------------------- the four scripts
+
+
+def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Open → fist → open, fingers on their couplings, little finger leading."""
+    n = len(t)
+    u = t / t[-1]
+    a = _open_angles(glove, n)
+    leads = np.array([0.0, 0.0, 0.02, 0.04, 0.06]) + rng.uniform(0.0, 0.01, 5)
+    thumb_closed = np.radians([30.0, 15.0, 45.0, 45.0])  # curled beside the index
+    for i, digit in enumerate(glove.hand.digits):
+        s = _gesture(u, leads[i])
+        if i == 0:
+            a[:, 0] = a[:, 0] * (1.0 - s[:, None]) + thumb_closed * s[:, None]
+        else:
+            pip_max = np.radians(rng.uniform(80.0, 88.0))
+            a[:, i] = _curl(digit, s, pip_max, a[:, i, 0] * (1.0 - s))
+    path = _tilted_path(t, distance_mm, rng, back_deg=35.0, sway_deg=5.0)
+    return a, path.poses(glove)
+
+
+def _scissors(glove: GloveProfile, t: np.ndarray, distance_mm: float,
+              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Index and middle stay extended and spread into a V; ring and little curl; the
+    thumb folds over them."""
+    n = len(t)
+    u = t / t[-1]
+    a = _open_angles(glove, n)
+    s = _gesture(u, 0.0)
+    digits = glove.hand.digits
+    v_spread = np.radians([0.0, 10.0, -8.0, 0.0, 0.0])
+    for i in (1, 2):
+        a[:, i, 0] += v_spread[i] * s
+    for i in (3, 4):
+        pip_max = np.radians(rng.uniform(80.0, 88.0))
+        a[:, i] = _curl(digits[i], _gesture(u, 0.03 * (i - 2)), pip_max,
+                        a[:, i, 0] * (1.0 - s))
+    thumb_folded = np.radians([0.0, 30.0, 30.0, 70.0])  # its tip on the ring's middle link
+    a[:, 0] = a[:, 0] * (1.0 - s[:, None]) + thumb_folded * s[:, None]
+    path = _tilted_path(t, distance_mm, rng, back_deg=35.0, sway_deg=5.0)
+    return a, path.poses(glove)
+
+
+def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """A flat hand, fingers breathing a few degrees, the palm swaying gently."""
+    n = len(t)
+    a = _open_angles(glove, n)
+    wobble = _smooth_noise(rng, t, (5, 2), f_lo=0.2, f_hi=0.6)
+    for i, digit in enumerate(glove.hand.digits[1:], start=1):
+        pip = np.radians(_in_range(wobble[:, i, 0], 2.0, 10.0))
+        a[:, i] = digit.coupled_angles(pip, a[:, i, 0] + np.radians(3.0) * wobble[:, i, 1])
+    a[:, 0] += np.radians(5.0) * wobble[:, 0, :1] * np.array([1.0, 0.6, 0.6, 0.6])
+    path = _tilted_path(t, distance_mm, rng, back_deg=8.0, sway_deg=8.0)
+    return a, path.poses(glove)
+
+
+#: Sub-ranges (degrees) the free motion's abduction uses per finger, so neighbours do not
+#: cross; and the thumb's joints, kept off the palm and the fingers.
+_FREE_ABDUCTION_DEG = {"index": (-4.0, 18.0), "middle": (-8.0, 8.0), "ring": (-12.0, 5.0),
+                       "little": (-18.0, 3.0)}
+_FREE_THUMB_DEG = ((15.0, 55.0), (0.0, 35.0), (0.0, 45.0), (0.0, 60.0))
+
+
+def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """All 20 joints moving on their own; the palm translating and turning."""
+    n = len(t)
+    joints = _smooth_noise(rng, t, (5, 4), f_lo=0.1, f_hi=0.35)
+    a = np.zeros((n, 5, 4))
+    for i, digit in enumerate(glove.hand.digits):
+        lo, hi = np.degrees(digit.limits_rad).T
+        if i == 0:
+            for j, (a_lo, a_hi) in enumerate(_FREE_THUMB_DEG):
+                a[:, 0, j] = np.radians(_in_range(joints[:, 0, j], max(a_lo, lo[j]),
+                                                  min(a_hi, hi[j])))
+            continue
+        pip = np.radians(_in_range(joints[:, i, 2], lo[2], 0.65 * hi[2]))
+        mcp = digit.coupling.flexion1(pip) + np.radians(15.0) * joints[:, i, 1]
+        dip = digit.coupling.flexion3(pip) + np.radians(10.0) * joints[:, i, 3]
+        ab_lo, ab_hi = _FREE_ABDUCTION_DEG[digit.name]
+        abduction = np.radians(_in_range(joints[:, i, 0], ab_lo, ab_hi))
+        # Flexing the MCP draws abduction toward the middle of its range (thesis §4.5).
+        mcp = np.clip(mcp, *digit.limits_rad[1])
+        abduction *= 1.0 - 0.6 * mcp / digit.limits_rad[1, 1]
+        a[:, i] = np.column_stack([abduction, mcp, pip, dip])
+    palm = _smooth_noise(rng, t, (6,), f_lo=0.08, f_hi=0.25)
+    path = _PalmPath(
+        depth_mm=distance_mm * np.exp(_in_range(palm[:, 0], np.log(2.0 / 3.0),
+                                                np.log(14.0 / 9.0))),
+        aim_rad=np.radians(np.column_stack([9.0 * palm[:, 1], -3.0 + 5.0 * palm[:, 2]])),
+        back_rad=np.radians(_in_range(palm[:, 3], 5.0, 35.0)),
+        yaw_rad=np.radians(28.0 * palm[:, 4]),
+        roll_rad=np.radians(25.0 * palm[:, 5]),
+    )
+    return a, path.poses(glove)
+
+
+_SCRIPTS: dict[MotionName, Callable[[GloveProfile, np.ndarray, float, np.random.Generator],
+                                    tuple[np.ndarray, np.ndarray]]] = {
+    MotionName.FIST: _fist,
+    MotionName.SCISSORS: _scissors,
+    MotionName.OPEN: _open,
+    MotionName.FREE: _free,
+}
