@@ -24,7 +24,7 @@ def test_save_load_round_trip(tmp_path, hand: str, length: float) -> None:
     assert back.handedness == hand and back.hand_length_mm == length
     assert back.marker == g.marker
     np.testing.assert_array_equal(back.cap_colors_rgb, g.cap_colors_rgb)
-    for a, b in zip(g.hand.digits, back.hand.digits):
+    for a, b in zip(g.hand.digits, back.hand.digits, strict=True):
         np.testing.assert_allclose(b.T_palm_base, a.T_palm_base, atol=2e-6)
         np.testing.assert_allclose(b.lengths_mm, a.lengths_mm, atol=1e-6)
         np.testing.assert_allclose(b.limits_rad, a.limits_rad, atol=1e-9)
@@ -37,7 +37,7 @@ def test_save_load_round_trip(tmp_path, hand: str, length: float) -> None:
 
 def test_defaults_scale_with_hand_length() -> None:
     small, large = default_glove(hand_length_mm=160), default_glove(hand_length_mm=200)
-    for a, b in zip(small.hand.digits, large.hand.digits):
+    for a, b in zip(small.hand.digits, large.hand.digits, strict=True):
         np.testing.assert_allclose(b.lengths_mm / a.lengths_mm, 200 / 160)
     # Buchholz et al.: the index proximal phalanx is 0.265 of hand length
     assert default_glove().hand.digit("index").lengths_mm[0] == pytest.approx(0.265 * 185)

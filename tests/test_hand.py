@@ -85,7 +85,7 @@ def test_trajectory_follows_the_couplings() -> None:
     d = GLOVE.hand.digit("ring")
     theta2, tips = d.trajectory_palm(20)
     assert theta2[0] == d.limits_rad[2, 0] and theta2[-1] == d.limits_rad[2, 1]
-    for t, p in zip(theta2, tips):
+    for t, p in zip(theta2, tips, strict=True):
         a = np.array([0.0, d.coupling.flexion1(t), t, d.coupling.flexion3(t)])
         np.testing.assert_allclose(p, d.tip_palm(a), atol=1e-9)
 

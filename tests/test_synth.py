@@ -421,7 +421,11 @@ def test_fist_closes_on_the_coupling_and_opens_again(motions: dict[MotionName, M
 def test_scissors_keeps_index_and_middle_extended(motions: dict[MotionName, Motion]) -> None:
     angles = np.degrees(motions[MotionName.SCISSORS].angles_rad[45])
     assert angles[1:3, 2].max() < 10.0 and angles[3:, 2].min() > 70.0
-    assert angles[1, 0] - angles[2, 0] > 10.0  # the V
+
+def test_thesis_experiments_hold_abduction_at_mid_range(motions: dict[MotionName, Motion]
+                                                        ) -> None:
+    for name in (MotionName.FIST, MotionName.SCISSORS, MotionName.OPEN):
+        np.testing.assert_allclose(motions[name].angles_rad[:, 1:, 0], 0.0, atol=1e-12)
 
 
 def test_free_motion_leaves_the_coupling_and_roams(motions: dict[MotionName, Motion]) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -201,7 +202,7 @@ def load_camera(path: str | Path) -> CameraModel:
     try:
         if not fs.isOpened():
             raise InputError(f"{p}: not a readable OpenCV FileStorage file")
-        values = {}
+        values: dict[str, Any] = {}
         for name in ("camera_matrix", "distortion_coefficients", "image_width", "image_height"):
             node = fs.getNode(name)
             if node.empty():

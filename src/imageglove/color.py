@@ -341,12 +341,26 @@ class CapDetector:
         i = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         return float(cents[i, 0]) + x0, float(cents[i, 1]) + y0
 
-    def detect(self, frame_bgr: np.ndarray) -> CapObservations:
+    def detect(self, frame_bgr: np.ndarray, *,
+               roi: tuple[int, int, int, int] | None = None,
+               expected_px: np.ndarray | None = None,
+               gate_px: float | np.ndarray = np.inf) -> CapObservations:
         """Every cap's centroid in one frame.
 
         Parameters
         ----------
         frame_bgr : (H, W, 3) uint8, BGR
+        roi : (x0, y0, x1, y1) pixels, optional
+            Search only ``frame_bgr[y0:y1, x0:x1]`` (e.g. around the hand, so that a
+            cap-coloured object elsewhere cannot win, and less is labelled); the
+            centroids are still in full-frame pixels. Clipped to the frame.
+        expected_px : (K, 2) float, pixels, optional
+            Where each cap is expected (e.g. predicted from the last frame). A cap with a
+            finite expectation takes the region whose centroid is nearest it, and counts
+            as not seen when none is within ``gate_px``; a NaN row (or no expectation)
+            takes the largest region, as the thesis does.
+        gate_px : float or (K,) float, pixels
+            How far from its expectation a cap's region may be (per cap or for all).
 
         Returns
         -------
@@ -359,7 +373,24 @@ class CapDetector:
             ``frame_bgr`` is not an (H, W, 3) uint8 image.
         """
         _check_frame(frame_bgr)
+        if roi is not None:
+            H, W = frame_bgr.shape[:2]
+            x0, y0 = max(0, int(roi[0])), max(0, int(roi[1]))
+            x1, y1 = min(W, int(roi[2])), min(H, int(roi[3]))
+            if x1 - x0 < 2 or y1 - y0 < 2:
+                K = self.num_classes
+                return CapObservations(np.full((K, 2), np.nan), np.zeros(K, np.int64),
+                                       np.zeros(K), np.zeros(K, bool))
+            shifted = None if expected_px is None else np.asarray(expected_px) - (x0, y0)
+            obs = self._detect(frame_bgr[y0:y1, x0:x1], shifted, gate_px)
+            return CapObservations(obs.pixels + (x0, y0), obs.pixel_counts,
+                                   obs.confidence, obs.seen)
+        return self._detect(frame_bgr, expected_px, gate_px)
+
+    def _detect(self, frame_bgr: np.ndarray, expected_px: np.ndarray | None,
+                gate_px: float | np.ndarray) -> CapObservations:
         H, W = frame_bgr.shape[:2]
+        gates = np.broadcast_to(np.asarray(gate_px, dtype=np.float64), (self.num_classes,))
         w, h = max(1, round(W * self.scale)), max(1, round(H * self.scale))
         small = (frame_bgr if (w, h) == (W, H)
                  else cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_AREA))
@@ -383,7 +414,18 @@ class CapDetector:
             comps = np.flatnonzero(cls == k + 1)
             if comps.size == 0:
                 continue
-            i = int(comps[np.argmax(stats[comps, cv2.CC_STAT_AREA])])
+            if expected_px is not None and np.all(np.isfinite(expected_px[k])):
+                big = comps[stats[comps, cv2.CC_STAT_AREA] * kx * ky >= self.min_pixels]
+                if big.size == 0:
+                    continue
+                full = (cents[big] + 0.5) * (kx, ky) - 0.5
+                dist = np.linalg.norm(full - expected_px[k], axis=1)
+                j = int(np.argmin(dist))
+                if dist[j] > gates[k]:
+                    continue
+                i = int(big[j])
+            else:
+                i = int(comps[np.argmax(stats[comps, cv2.CC_STAT_AREA])])
             left, top, bw, bh, area = (int(x) for x in stats[i])
             counts[k] = round(area * kx * ky)
             if counts[k] < self.min_pixels:

@@ -91,14 +91,24 @@ def ray_in_palm(T_camera_palm: np.ndarray, ray_camera: np.ndarray
     return -R.T @ t, R.T @ ray_camera
 
 
-def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory) -> RayHit:
+def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory, *,
+                          previous_theta2_rad: float | None = None,
+                          tie_mm: float = 2.0) -> RayHit:
     """Eqs. 4.11–4.14 over every segment at once; the hit with the smallest |QR| wins.
+
+    A ray seen along the palm's normal often meets the curve twice (an extended finger and
+    a curled one project to nearby pixels). The thesis takes the global minimum, which
+    picks between such crossings by noise. With ``previous_theta2_rad`` given, every local
+    minimum of the gap along the curve within ``tie_mm`` of the smallest is a candidate and
+    the one nearest the previous frame's θ2 wins — the same warm start the thesis's CCD uses.
 
     Parameters
     ----------
     C : (3,) mm, palm frame; the ray's origin
     e : (3,) palm frame; the ray's direction (need not be unit)
     traj : the digit's trajectory
+    previous_theta2_rad : last frame's θ2, radians, or None
+    tie_mm : gaps within this of the smallest count as ties
     """
     P = traj.starts
     d = traj.directions
@@ -120,8 +130,143 @@ def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory) -> Ray
     t = np.where(clamp, ((R - C) @ e) / ee, t)
     Q = C + t[:, None] * e
     gaps = np.linalg.norm(Q - R, axis=1)
-    k = int(np.argmin(gaps))
     th = traj.theta2_rad
-    theta2 = float(th[k] + s[k] * (th[k + 1] - th[k]))
+    theta2s = th[:-1] + s * np.diff(th)
+    k = int(np.argmin(gaps))
+    if previous_theta2_rad is not None:
+        padded = np.concatenate([[np.inf], gaps, [np.inf]])
+        local_min = (gaps <= padded[:-2]) & (gaps <= padded[2:])
+        ties = np.flatnonzero(local_min & (gaps <= gaps[k] + tie_mm))
+        k = int(ties[np.argmin(np.abs(theta2s[ties] - previous_theta2_rad))])
+    theta2 = float(theta2s[k])
     return RayHit(point_palm=Q[k], trajectory_point_palm=R[k], gap_mm=float(gaps[k]),
                   theta2_rad=theta2, t_mm=float(t[k] * np.sqrt(ee)), segment=k)
+
+
+# ------------------------------------------------------------------ beyond the thesis
+#
+# With abduction free, the coupled tip sweeps a surface of revolution about the base's z
+# axis: the trajectory's profile (reach(θ2), height(θ2)) turned through the abduction
+# angle. Each profile segment sweeps a cone frustum; a ray meets a cone in a quadratic.
+
+
+@dataclass(frozen=True)
+class SurfaceHit:
+    """One intersection of a ray with a digit's coupled-tip surface.
+
+    ``theta0_rad`` the DH abduction angle (anatomical = θ0 · abduction_sign);
+    ``theta2_rad`` the second flexion; ``point_base`` (3,) mm, base frame; ``t_mm`` along
+    the ray; ``crossing`` the sine of the angle between the ray's and the profile's
+    directions in the (reach, height) half-plane (near 0: grazing, poorly determined).
+    """
+
+    theta0_rad: float
+    theta2_rad: float
+    point_base: np.ndarray
+    t_mm: float
+    crossing: float
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A digit's coupled tip in its flexion plane: ``reach_mm``, ``height_mm`` (M,) and
+    ``theta2_rad`` (M,), for abduction zero."""
+
+    theta2_rad: np.ndarray
+    reach_mm: np.ndarray
+    height_mm: np.ndarray
+
+
+def digit_profile(digit: DigitModel, *, samples: int = 64) -> Profile:
+    lo, hi = digit.limits_rad[2]
+    theta2 = np.linspace(lo, hi, samples)
+    angles = digit.clamp(digit.coupled_angles(theta2, 0.0))
+    p = digit.joint_points_base(angles)[:, 3, :]
+    return Profile(theta2, p[:, 0].copy(), p[:, 2].copy())
+
+
+def surface_hits(c: np.ndarray, e: np.ndarray, profile: Profile) -> list[SurfaceHit]:
+    """Every intersection of the ray ``c + t·e`` (base frame, t > 0) with the surface.
+
+    Parameters
+    ----------
+    c : (3,) mm, base frame; the camera centre
+    e : (3,) unit, base frame; the ray direction
+    profile : the digit's coupled-tip profile
+    """
+    r0, z0 = profile.reach_mm[:-1], profile.height_mm[:-1]
+    dr, dz = np.diff(profile.reach_mm), np.diff(profile.height_mm)
+    A = c[0] ** 2 + c[1] ** 2
+    B = c[0] * e[0] + c[1] * e[1]
+    Cq = e[0] ** 2 + e[1] ** 2
+    cone = np.abs(dz) > 1e-9
+    dz_safe = np.where(cone, dz, 1.0)
+    # cone segments: reach on the segment's line as a function of height, squared
+    m = np.where(cone, dr / dz_safe, 0.0)
+    a0 = r0 + m * (c[2] - z0)
+    a1 = m * e[2]
+    qa = Cq - a1 * a1
+    qb = 2.0 * (B - a0 * a1)
+    qc = A - a0 * a0
+    disc = qb * qb - 4.0 * qa * qc
+    ok = cone & (disc >= 0.0)
+    sq = np.sqrt(np.where(ok, disc, 0.0))
+    linear = np.abs(qa) < 1e-12
+    qa_safe = np.where(linear, 1.0, qa)
+    qb_safe = np.where(np.abs(qb) > 1e-12, qb, np.inf)
+    roots = np.stack([np.where(linear, -qc / qb_safe, (-qb - sq) / (2 * qa_safe)),
+                      np.where(linear, np.nan, (-qb + sq) / (2 * qa_safe))])
+    seg = np.broadcast_to(np.arange(r0.size), roots.shape)
+    s_all = (c[2] + roots * e[2] - z0) / dz_safe
+    valid = (ok & (roots > 0.0) & (s_all >= -1e-9) & (s_all <= 1.0 + 1e-9))
+    hits = [_hit(c, e, float(t), float(np.clip(sv, 0.0, 1.0)), int(k), profile, dr, dz)
+            for t, sv, k in zip(roots[valid], s_all[valid], seg[valid], strict=True)]
+    # flat segments (constant height): the plane z = z0 and a reach interval
+    for k in np.flatnonzero(~cone):
+        if abs(e[2]) < 1e-12 or abs(dr[k]) < 1e-12:
+            continue
+        t = (z0[k] - c[2]) / e[2]
+        if t <= 0.0:
+            continue
+        rho = np.hypot(c[0] + t * e[0], c[1] + t * e[1])
+        for reach in (rho, -rho):
+            sv = (reach - r0[k]) / dr[k]
+            if 0.0 <= sv <= 1.0:
+                hits.append(_hit(c, e, t, float(sv), int(k), profile, dr, dz))
+    return hits
+
+
+def _hit(c: np.ndarray, e: np.ndarray, t: float, s: float, k: int, profile: Profile,
+         dr: np.ndarray, dz: np.ndarray) -> SurfaceHit:
+    p = c + t * e
+    reach = profile.reach_mm[k] + s * dr[k]
+    theta0 = float(np.arctan2(p[1], p[0])) if reach >= 0 else float(np.arctan2(-p[1], -p[0]))
+    # crossing angle in the (reach, height) half-plane: the ray's local direction there is
+    # (d rho/dt, e_z); the profile's is (dr, dz)
+    rho = float(np.hypot(p[0], p[1]))
+    drho = float((p[0] * e[0] + p[1] * e[1]) / rho) if rho > 1e-9 else 0.0
+    sgn = 1.0 if reach >= 0 else -1.0
+    u = np.array([sgn * drho, e[2]])
+    v = np.array([dr[k], dz[k]])
+    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+    crossing = float(abs(u[0] * v[1] - u[1] * v[0]) / (nu * nv)) if nu * nv > 0 else 0.0
+    th = profile.theta2_rad
+    return SurfaceHit(theta0, float(th[k] + s * (th[k + 1] - th[k])), p, float(t), crossing)
+
+
+def nearest_surface_point(c: np.ndarray, e: np.ndarray, profile: Profile,
+                          theta0_range: tuple[float, float]
+                          ) -> tuple[float, float, float]:
+    """Where the ray misses the surface: the (θ0, θ2) whose tip is nearest the ray.
+
+    Returns ``(theta0_rad, theta2_rad, gap_mm)``; θ0 is limited to ``theta0_range``.
+    """
+    th0 = np.linspace(theta0_range[0], theta0_range[1], 41)
+    c0, s0 = np.cos(th0)[:, None], np.sin(th0)[:, None]
+    heights = np.broadcast_to(profile.height_mm, (th0.size, profile.height_mm.size))
+    pts = np.stack([c0 * profile.reach_mm, s0 * profile.reach_mm, heights], axis=-1)
+    rel = pts - c
+    t = np.clip(rel @ e, 0.0, None)
+    d = np.linalg.norm(rel - t[..., None] * e, axis=-1)
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    return float(th0[i]), float(profile.theta2_rad[j]), float(d[i, j])

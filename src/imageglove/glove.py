@@ -258,7 +258,7 @@ def glove_to_toml(glove: GloveProfile) -> str:
         f"version = {FORMAT_VERSION}",
         f'hand = "{glove.handedness}"',
         f"hand_length_mm = {_fmt(glove.hand_length_mm)}",
-        f"palm_size_mm = {_vec(glove.palm_size_mm)}  # width, length (display only)",
+        f"palm_size_mm = {_vec(np.asarray(glove.palm_size_mm))}  # width, length (display only)",
         f"wrist_mm = {_vec(glove.wrist_palm_mm)}  # wrist joint centre (display only)",
         "",
         "[marker]",
@@ -268,7 +268,7 @@ def glove_to_toml(glove: GloveProfile) -> str:
         "",
         "[caps]  # reference sRGB colour of each fingertip cap",
     ]
-    for name, rgb in zip(DIGITS, glove.cap_colors_rgb):
+    for name, rgb in zip(DIGITS, glove.cap_colors_rgb, strict=True):
         lines.append(f'{name} = "{_rgb_to_hex(rgb)}"')
     for d in glove.hand.digits:
         R = d.T_palm_base[:3, :3]

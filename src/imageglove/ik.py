@@ -56,22 +56,16 @@ def damping_weights(digit: DigitModel, theta2_rad: float) -> tuple[float, float,
     MCP moves at most ``slope(θ2)`` and DIP at most ``δ`` per unit of PIP motion, so CCD's
     steps follow the S-curve instead of whichever joint happens to be visited first.
     """
-    slope = max(float(digit.coupling.flexion1_slope(theta2_rad)), 0.05)
-    w = (slope, 1.0, max(digit.coupling.delta, 0.05))
-    m = max(w)
-    return w[0] / m, w[1] / m, w[2] / m
+    c = digit.coupling
+    return _weights(3.0 * c.alpha, 2.0 * c.beta, c.gamma, c.delta, theta2_rad)
 
 
-def _planar_points(L: np.ndarray, a1: float, a2: float, a3: float
-                   ) -> tuple[tuple[float, float], ...]:
-    """Joint 1, joint 2, joint 3 and tip in the flexion plane (reach, height)."""
-    p1 = a1
-    p2 = a1 + a2
-    p3 = p2 + a3
-    x1, y1 = L[0] * math.cos(p1), L[0] * math.sin(p1)
-    x2, y2 = x1 + L[1] * math.cos(p2), y1 + L[1] * math.sin(p2)
-    x3, y3 = x2 + L[2] * math.cos(p3), y2 + L[2] * math.sin(p3)
-    return (0.0, 0.0), (x1, y1), (x2, y2), (x3, y3)
+def _weights(a3: float, b2: float, g: float, delta: float, t: float
+             ) -> tuple[float, float, float]:
+    slope = max((a3 * t + b2) * t + g, 0.05)
+    d = max(delta, 0.05)
+    m = max(slope, 1.0, d)
+    return slope / m, 1.0 / m, d / m
 
 
 def solve_ccd(digit: DigitModel, goal_palm: np.ndarray, start_rad: np.ndarray, *,
@@ -92,53 +86,69 @@ def solve_ccd(digit: DigitModel, goal_palm: np.ndarray, start_rad: np.ndarray, *
     T = digit.T_palm_base
     g = T[:3, :3].T @ (np.asarray(goal_palm, dtype=np.float64) - T[:3, 3])
     gx, gy, gz = float(g[0]), float(g[1]), float(g[2])
-    lim = digit.limits_rad
-    L = digit.lengths_mm
-    sign = digit.abduction_sign
-    a = [float(v) for v in digit.clamp(np.asarray(start_rad, dtype=np.float64))]
+    lo = [float(v) for v in digit.limits_rad[:, 0]]
+    hi = [float(v) for v in digit.limits_rad[:, 1]]
+    L1, L2, L3 = (float(v) for v in digit.lengths_mm)
+    sign = float(digit.abduction_sign)
+    cp = digit.coupling
+    a3, b2, gam, delta = 3.0 * cp.alpha, 2.0 * cp.beta, cp.gamma, cp.delta
+    a = [min(max(float(v), lo[k]), hi[k]) for k, v in enumerate(start_rad)]
+    tol, cap, max_step = options.tolerance_mm, options.max_iterations, options.max_step_rad
 
     def plane_goal(abd: float) -> tuple[float, float, float]:
         th0 = sign * abd
-        c, s = math.cos(th0), math.sin(th0)
-        return c * gx + s * gy, gz, -s * gx + c * gy  # reach, height, out of plane
+        c, s_ = math.cos(th0), math.sin(th0)
+        return c * gx + s_ * gy, gz, -s_ * gx + c * gy  # reach, height, out of plane
 
-    def distance(angles: list[float]) -> float:
-        rg, hg, og = plane_goal(angles[0])
-        tx, ty = _planar_points(L, angles[1], angles[2], angles[3])[3]
-        return math.sqrt((tx - rg) ** 2 + (ty - hg) ** 2 + og * og)
+    def chain(q1: float, q2: float, q3: float) -> tuple[float, float, float, float, float,
+                                                         float]:
+        """Joint 2, joint 3 and tip in the flexion plane (joint 1 is the origin)."""
+        p2 = q1 + q2
+        x1, y1 = L1 * math.cos(q1), L1 * math.sin(q1)
+        x2, y2 = x1 + L2 * math.cos(p2), y1 + L2 * math.sin(p2)
+        p3 = p2 + q3
+        return x1, y1, x2, y2, x2 + L3 * math.cos(p3), y2 + L3 * math.sin(p3)
 
-    best = distance(a)
+    rg, hg, og = plane_goal(a[0])
+    og2 = og * og
+    x1, y1, x2, y2, tx, ty = chain(a[1], a[2], a[3])
+    best = math.sqrt((tx - rg) ** 2 + (ty - hg) ** 2 + og2)
     it = 0
-    while it < options.max_iterations and best > options.tolerance_mm:
+    while it < cap and best > tol:
         it += 1
-        steps = [options.max_step_rad * wi for wi in damping_weights(digit, a[2])]
+        w = _weights(a3, b2, gam, delta, a[2])
         for j in (3, 2, 1):
-            rg, hg, _ = plane_goal(a[0])
-            pts = _planar_points(L, a[1], a[2], a[3])
-            px, py = pts[j - 1]
-            ex, ey = pts[3][0] - px, pts[3][1] - py
+            px, py = ((x2, y2), (x1, y1), (0.0, 0.0))[3 - j]
+            ex, ey = tx - px, ty - py
             Gx, Gy = rg - px, hg - py
+            step = max_step * w[j - 1]
             turn = math.atan2(ex * Gy - ey * Gx, ex * Gx + ey * Gy)
-            turn = max(-steps[j - 1], min(steps[j - 1], turn))
+            turn = -step if turn < -step else (step if turn > step else turn)
             old = a[j]
-            a[j] = min(max(old + turn, lim[j, 0]), lim[j, 1])
-            d = distance(a)
+            new = min(max(old + turn, lo[j]), hi[j])
+            if new == old:
+                continue
+            a[j] = new
+            c = chain(a[1], a[2], a[3])
+            d = math.sqrt((c[4] - rg) ** 2 + (c[5] - hg) ** 2 + og2)
             if d > best:
                 a[j] = old  # undo a turn that made things worse
             else:
                 best = d
-        if options.solve_abduction:
-            tip_reach = _planar_points(L, a[1], a[2], a[3])[3][0]
-            if abs(tip_reach) > 1e-6:
-                th0 = sign * a[0]
-                turn = math.atan2(gy, gx) - th0 if tip_reach > 0 else math.atan2(-gy, -gx) - th0
-                turn = (turn + math.pi) % (2.0 * math.pi) - math.pi
-                old = a[0]
-                a[0] = min(max(old + sign * turn, lim[0, 0]), lim[0, 1])
-                d = distance(a)
-                if d > best:
-                    a[0] = old
-                else:
-                    best = d
+                x1, y1, x2, y2, tx, ty = c
+        if options.solve_abduction and abs(tx) > 1e-6:
+            th0 = sign * a[0]
+            turn = (math.atan2(gy, gx) if tx > 0 else math.atan2(-gy, -gx)) - th0
+            turn = (turn + math.pi) % (2.0 * math.pi) - math.pi
+            old = a[0]
+            a[0] = min(max(old + sign * turn, lo[0]), hi[0])
+            nrg, nhg, nog = plane_goal(a[0])
+            d = math.sqrt((tx - nrg) ** 2 + (ty - nhg) ** 2 + nog * nog)
+            if d > best:
+                a[0] = old
+            else:
+                best = d
+                rg, hg, og = nrg, nhg, nog
+                og2 = og * og
     return IKResult(angles_rad=np.array(a), residual_mm=best, iterations=it,
-                    converged=best <= options.tolerance_mm)
+                    converged=best <= tol)

@@ -4,9 +4,13 @@ palm poses.
 - ``fist`` (グー): open → fist → open. Each finger follows its coupling
   (``DigitModel.coupled_angles``: PIP drives MCP and DIP), the little finger a little ahead
   of the index; the thumb closes over the index and middle fingers.
-- ``scissors`` (チョキ): index and middle stay extended and spread into a V, ring and little
-  curl, the thumb folds over them; then back to open.
+- ``scissors`` (チョキ): index and middle stay extended, ring and little curl, the thumb
+  folds over them; then back to open.
 - ``open`` (パー): a flat hand with small natural motion.
+
+In these three the fingers' abduction stays at the centre of its range, the thesis's own
+model (§4.5: it fixes abduction there and its observers saw abduction errors only in free
+motion), so they measure the thesis method on the hands it was designed for.
 - ``free``: every one of the 20 joints moves smoothly and on its own inside its limits,
   MCP and DIP departing from the coupling by up to ±15° and ±10°; the palm translates and
   turns, its distance from the camera ranging over ``2/3 … 14/9 × distance_mm``
@@ -201,9 +205,11 @@ class _PalmPath:
         return T
 
 
-def _open_angles(glove: GloveProfile, n: int) -> np.ndarray:
-    """(n, 5, 4) radians: a relaxed open hand, fingers spread a little, thumb out."""
-    spread = np.radians([0.0, 5.0, 0.0, -4.0, -8.0])
+def _open_angles(glove: GloveProfile, n: int, spread_deg: tuple[float, ...] = (0.0,) * 5
+                 ) -> np.ndarray:
+    """(n, 5, 4) radians: a relaxed open hand, fingers abducted by ``spread_deg``, thumb
+    out."""
+    spread = np.radians(np.asarray(spread_deg, dtype=np.float64))
     a = np.zeros((n, 5, 4))
     for i, digit in enumerate(glove.hand.digits[1:], start=1):
         a[:, i] = digit.coupled_angles(np.full(n, np.radians(4.0)), spread[i])
@@ -255,16 +261,12 @@ def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
 
 def _scissors(glove: GloveProfile, t: np.ndarray, distance_mm: float,
               rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Index and middle stay extended and spread into a V; ring and little curl; the
-    thumb folds over them."""
+    """Index and middle stay extended; ring and little curl; the thumb folds over them."""
     n = len(t)
     u = t / t[-1]
     a = _open_angles(glove, n)
     s = _gesture(u, 0.0)
     digits = glove.hand.digits
-    v_spread = np.radians([0.0, 10.0, -8.0, 0.0, 0.0])
-    for i in (1, 2):
-        a[:, i, 0] += v_spread[i] * s
     for i in (3, 4):
         pip_max = np.radians(rng.uniform(80.0, 88.0))
         a[:, i] = _curl(digits[i], _gesture(u, 0.03 * (i - 2)), pip_max,
@@ -283,7 +285,7 @@ def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
     wobble = _smooth_noise(rng, t, (5, 2), f_lo=0.2, f_hi=0.6)
     for i, digit in enumerate(glove.hand.digits[1:], start=1):
         pip = np.radians(_in_range(wobble[:, i, 0], 2.0, 10.0))
-        a[:, i] = digit.coupled_angles(pip, a[:, i, 0] + np.radians(3.0) * wobble[:, i, 1])
+        a[:, i] = digit.coupled_angles(pip, a[:, i, 0])
     a[:, 0] += np.radians(5.0) * wobble[:, 0, :1] * np.array([1.0, 0.6, 0.6, 0.6])
     path = _tilted_path(t, distance_mm, rng, back_deg=8.0, sway_deg=8.0)
     return a, path.poses(glove)

@@ -1,0 +1,379 @@
+"""The ``imageglove`` command line.
+
+Expected errors (bad files, impossible values, a garbage frame) become one line on stderr
+and exit code 2; whatever was already written stays valid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from imageglove import __version__
+from imageglove.errors import InputError
+
+EXIT_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, not a usage dump
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+class Progress:
+    """A one-line progress bar on stderr (a line per 10 % when stderr is not a terminal)."""
+
+    def __init__(self, total: int, label: str) -> None:
+        self.total, self.label, self.done = max(total, 1), label, 0
+        self.tty = sys.stderr.isatty()
+        self._last_decile = -1
+        self._t0 = time.perf_counter()
+
+    def __call__(self, *_: object) -> None:
+        self.done += 1
+        frac = min(self.done / self.total, 1.0)
+        if self.tty:
+            bar = "#" * int(frac * 30)
+            sys.stderr.write(f"\r{self.label} [{bar:<30}] {self.done}/{self.total}")
+            if self.done >= self.total:
+                sys.stderr.write(f"  {time.perf_counter() - self._t0:.1f}s\n")
+            sys.stderr.flush()
+        elif int(frac * 10) != self._last_decile:
+            self._last_decile = int(frac * 10)
+            sys.stderr.write(f"{self.label}: {self.done}/{self.total}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return v
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be zero or more, got {text}")
+    return v
+
+
+def _method_choices() -> list[str]:
+    from imageglove.pipeline import Method
+
+    return [m.value for m in Method]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="imageglove", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--version", action="version", version=f"imageglove {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    d = sub.add_parser("demo", help="render the four thesis experiments, track and score them")
+    d.add_argument("--out", type=Path, default=Path("demo-output"), help="output folder")
+    d.add_argument("--frames", type=_positive_int, default=60, help="frames per experiment")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--method", choices=_method_choices(), default=_method_choices()[-1])
+
+    t = sub.add_parser("track", help="track a video file or a folder of images")
+    t.add_argument("input", type=Path, help="video file or image folder")
+    t.add_argument("--camera", type=Path, help="OpenCV camera YAML (default: uncalibrated "
+                   "640x480 webcam)")
+    t.add_argument("--glove", type=Path, help="glove profile TOML (default: a right hand "
+                   "of 185 mm)")
+    t.add_argument("--out", type=Path, required=True, help="pose stream (JSON Lines)")
+    t.add_argument("--video", type=Path, help="also write an annotated video here")
+    t.add_argument("--fps", type=_positive_float, default=30.0,
+                   help="frame rate of an image folder (for timestamps)")
+    t.add_argument("--method", choices=_method_choices(), default=_method_choices()[-1])
+
+    r = sub.add_parser("render", help="render a synthetic gloved-hand sequence with its truth")
+    r.add_argument("motion", choices=["fist", "scissors", "open", "free"])
+    r.add_argument("--out", type=Path, required=True, help="output folder")
+    r.add_argument("--frames", type=_positive_int, default=90)
+    r.add_argument("--fps", type=_positive_float, default=30.0)
+    r.add_argument("--distance-mm", type=_positive_float, default=450.0,
+                   help="mean palm distance from the camera")
+    r.add_argument("--noise", type=_nonneg_float, default=2.0, help="sensor noise sigma, "
+                   "grey levels")
+    r.add_argument("--blur", type=_nonneg_float, default=0.0, help="blur, pixels")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--no-video", action="store_true", help="write PNG frames only")
+
+    s = sub.add_parser("score", help="score a pose stream against its truth")
+    s.add_argument("poses", type=Path)
+    s.add_argument("truth", type=Path)
+    s.add_argument("--json", action="store_true")
+
+    b = sub.add_parser("bench", help="accuracy and speed on the synthetic benchmark")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
+    b.add_argument("--frames", type=_positive_int, default=90, help="frames per experiment")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--method", action="append", choices=_method_choices(),
+                   help="method(s) to run (default: all)")
+
+    g = sub.add_parser("glove", help="glove profiles")
+    gsub = g.add_subparsers(dest="glove_command", required=True, parser_class=_Parser)
+    gi = gsub.add_parser("init", help="write a profile with anthropometric defaults")
+    gi.add_argument("--hand", choices=["right", "left"], required=True)
+    gi.add_argument("--hand-length-mm", type=_positive_float, default=185.0,
+                    help="wrist crease to the tip of the middle finger")
+    gi.add_argument("--marker-dictionary", default="DICT_4X4_50")
+    gi.add_argument("--marker-id", type=int, default=0)
+    gi.add_argument("--marker-size-mm", type=_positive_float, default=40.0)
+    gi.add_argument("--out", type=Path, required=True)
+    gc = gsub.add_parser("check", help="validate a profile")
+    gc.add_argument("path", type=Path)
+    return p
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _load_setup(camera_path: Path | None, glove_path: Path | None):
+    from imageglove.camera import default_camera, load_camera
+    from imageglove.glove import default_glove, load_glove
+
+    camera = load_camera(camera_path) if camera_path else default_camera()
+    glove = load_glove(glove_path) if glove_path else default_glove()
+    return camera, glove
+
+
+def cmd_glove_init(a: argparse.Namespace) -> int:
+    from imageglove.glove import MarkerSpec, default_glove, save_glove
+
+    marker = MarkerSpec(a.marker_dictionary, a.marker_id, a.marker_size_mm)
+    glove = default_glove(a.hand, a.hand_length_mm, marker=marker)
+    save_glove(glove, a.out)
+    print(f"wrote {a.out}: {a.hand} hand, {a.hand_length_mm:g} mm, marker "
+          f"{marker.dictionary} id {marker.marker_id} at {marker.size_mm:g} mm")
+    return 0
+
+
+def cmd_glove_check(a: argparse.Namespace) -> int:
+    from imageglove.glove import load_glove
+
+    g = load_glove(a.path)
+    print(f"{a.path}: valid ({g.handedness} hand, {g.hand_length_mm:g} mm, marker "
+          f"{g.marker.dictionary} id {g.marker.marker_id}, {g.marker.size_mm:g} mm)")
+    return 0
+
+
+def cmd_track(a: argparse.Namespace) -> int:
+    from imageglove.io.posestream import PoseStreamWriter, hand_pose_record
+    from imageglove.io.sources import iter_frames
+    from imageglove.io.video import VideoSink
+    from imageglove.overlay import annotate
+    from imageglove.pipeline import Method, Tracker, TrackerOptions
+
+    camera, glove = _load_setup(a.camera, a.glove)
+    tracker = Tracker(camera, glove, options=TrackerOptions(method=Method(a.method)))
+    n = 0
+    sink = None
+    with PoseStreamWriter(a.out) as writer:
+        try:
+            for frame in iter_frames(a.input, fps=a.fps):
+                try:
+                    pose = tracker.process(frame.image_bgr, frame.timestamp_s)
+                except InputError as exc:
+                    raise InputError(f"{a.input} frame {frame.index}: {exc}") from None
+                writer.write(hand_pose_record(pose))
+                if a.video is not None:
+                    if sink is None:
+                        sink = VideoSink(a.video, fps=a.fps,
+                                         size=(camera.width, camera.height))
+                    sink.write(annotate(frame.image_bgr, pose, camera, glove))
+                n += 1
+        finally:
+            if sink is not None:
+                sink.close()
+    print(f"tracked {n} frames -> {a.out}")
+    return 0
+
+
+def cmd_render(a: argparse.Namespace) -> int:
+    import cv2
+
+    from imageglove.bench import render_sequence
+    from imageglove.camera import default_camera, save_camera
+    from imageglove.glove import default_glove, save_glove
+    from imageglove.io.posestream import PoseStreamWriter
+    from imageglove.io.video import VideoSink
+    from imageglove.synth.render import SceneOptions
+
+    out: Path = a.out
+    try:
+        (out / "frames").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
+    camera, glove = default_camera(), default_glove()
+    prog = Progress(a.frames, f"render {a.motion}")
+    seq = render_sequence(a.motion, camera, glove, frames=a.frames, seed=a.seed,
+                          distance_mm=a.distance_mm, fps=a.fps,
+                          scene=SceneOptions(noise_sigma=a.noise, blur_px=a.blur),
+                          on_frame=prog)
+    save_camera(camera, out / "camera.yaml")
+    save_glove(glove, out / "glove.toml")
+    with PoseStreamWriter(out / "truth.jsonl") as w:
+        for rec in seq.truth:
+            w.write(rec)
+    for k, img in enumerate(seq.images):
+        cv2.imwrite(str(out / "frames" / f"{k:06d}.png"), img)
+    if not a.no_video:
+        with VideoSink(out / "video.mp4", fps=a.fps, size=(camera.width, camera.height)) as v:
+            for img in seq.images:
+                v.write(img)
+    print(f"wrote {a.frames} frames of '{a.motion}' to {out}/ (frames/, "
+          f"{'' if a.no_video else 'video.mp4, '}camera.yaml, glove.toml, truth.jsonl)")
+    return 0
+
+
+def cmd_score(a: argparse.Namespace) -> int:
+    from imageglove.evaluation import format_table, score
+    from imageglove.io.posestream import read_pose_stream
+
+    summary = score(read_pose_stream(a.poses), read_pose_stream(a.truth))
+    if a.json:
+        print(json.dumps(_finite(summary), indent=2))
+    else:
+        print(format_table({"estimate": summary}))
+    return 0
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    from imageglove.bench import EXPERIMENTS, BenchConfig, run_bench, summary_columns
+    from imageglove.evaluation import format_table
+    from imageglove.pipeline import Method
+
+    methods = tuple(Method(m) for m in (a.method or _method_choices()))
+    cfg = BenchConfig(frames_per_experiment=a.frames, seed=a.seed, methods=methods)
+    prog = None if a.json else Progress(a.frames * len(EXPERIMENTS), "render")
+    report = run_bench(cfg, progress=prog)
+    if a.json:
+        print(json.dumps(report, indent=2))
+    else:
+        names = [m.value for m in methods]
+        print(format_table(summary_columns(report, names)))
+    return 0
+
+
+def cmd_demo(a: argparse.Namespace) -> int:
+    import cv2
+
+    from imageglove.bench import EXPERIMENTS, render_sequence, track_sequence
+    from imageglove.camera import default_camera, save_camera
+    from imageglove.evaluation import format_table, score
+    from imageglove.glove import default_glove, save_glove
+    from imageglove.io.posestream import PoseStreamWriter, stream_from_records
+    from imageglove.io.video import VideoSink
+    from imageglove.overlay import annotate
+    from imageglove.pipeline import Method
+
+    out: Path = a.out
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
+    camera, glove = default_camera(), default_glove()
+    save_camera(camera, out / "camera.yaml")
+    save_glove(glove, out / "glove.toml")
+    method = Method(a.method)
+    cv2.setNumThreads(1)
+    total = a.frames * len(EXPERIMENTS)
+    columns: dict[str, dict[str, Any]] = {}
+    est_all: list[dict[str, Any]] = []
+    truth_all: list[dict[str, Any]] = []
+    print(f"imageglove demo: {len(EXPERIMENTS)} synthetic experiments x {a.frames} frames, "
+          f"method '{method.value}', camera {camera.width}x{camera.height} (no camera needed)")
+    with PoseStreamWriter(out / "poses.jsonl") as poses, \
+            PoseStreamWriter(out / "truth.jsonl") as truth_w, \
+            VideoSink(out / "annotated.mp4", fps=30.0,
+                      size=(camera.width, camera.height)) as video:
+        render_prog = Progress(total, "render")
+        track_prog = Progress(total, "track ")
+        first = 0
+        for i, name in enumerate(EXPERIMENTS):
+            seq = render_sequence(name, camera, glove, frames=a.frames, seed=a.seed + i,
+                                  first_index=first, on_frame=render_prog)
+
+            def on_pose(pose, img, _name=name) -> None:
+                video.write(annotate(img, pose, camera, glove, label=_name))
+                track_prog()
+
+            est = track_sequence(seq, camera, glove, method, first_index=first,
+                                 on_pose=on_pose)
+            for rec in est:
+                poses.write(rec)
+            for rec in seq.truth:
+                truth_w.write(rec)
+            columns[name] = score(stream_from_records(est), stream_from_records(list(seq.truth)))
+            est_all += est
+            truth_all += seq.truth
+            first += a.frames
+    columns = {"all": score(stream_from_records(est_all), stream_from_records(truth_all)),
+               **columns}
+    print()
+    print(format_table(columns))
+    print()
+    print(f"wrote {out}/annotated.mp4, {out}/poses.jsonl, {out}/truth.jsonl, "
+          f"{out}/camera.yaml, {out}/glove.toml")
+    print(f"score it again: imageglove score {out}/poses.jsonl {out}/truth.jsonl")
+    return 0
+
+
+def _finite(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+COMMANDS = {
+    "demo": cmd_demo, "track": cmd_track, "render": cmd_render, "score": cmd_score,
+    "bench": cmd_bench,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "glove":
+            return {"init": cmd_glove_init, "check": cmd_glove_check}[args.glove_command](args)
+        return COMMANDS[args.command](args)
+    except InputError as exc:
+        print(f"imageglove: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("imageglove: interrupted; files written so far are complete up to the last "
+              "frame", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Sources and sinks: frame sources, the pose stream, video output."""

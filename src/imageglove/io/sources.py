@@ -1,0 +1,81 @@
+"""Frame sources: a video file or a folder of images, with timestamps."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from imageglove.errors import InputError
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
+
+
+@dataclass(frozen=True)
+class Frame:
+    """``image_bgr`` (H, W, 3) uint8; ``timestamp_s`` from the source; ``index`` from 0."""
+
+    index: int
+    timestamp_s: float
+    image_bgr: np.ndarray
+
+
+def image_files(folder: Path) -> list[Path]:
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not files:
+        raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
+    return files
+
+
+def read_image(path: Path) -> np.ndarray:
+    """A BGR image, or an InputError naming the file when it is missing or corrupt."""
+    data = np.fromfile(path, dtype=np.uint8) if path.is_file() else None
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data is not None and data.size else None
+    if image is None:
+        raise InputError(f"{path}: not a readable image (missing, empty or corrupt)")
+    return image
+
+
+def iter_frames(source: str | Path, *, fps: float = 30.0) -> Iterator[Frame]:
+    """Frames from a video file or an image folder.
+
+    A folder's images are read in name order with timestamps ``index / fps``; a video's
+    timestamps come from its container (falling back to ``index / fps``).
+
+    Raises
+    ------
+    InputError
+        The path is missing, the video cannot be opened, or an image is corrupt (frames
+        before it have already been yielded).
+    """
+    path = Path(source)
+    if not path.exists():
+        raise InputError(f"{path}: no such video file or image folder")
+    if fps <= 0:
+        raise InputError(f"--fps must be positive, got {fps}")
+    if path.is_dir():
+        for i, f in enumerate(image_files(path)):
+            yield Frame(i, i / fps, read_image(f))
+        return
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise InputError(f"{path}: cannot open this video (unknown format or corrupt file)")
+    try:
+        native = cap.get(cv2.CAP_PROP_FPS)
+        rate = native if native and np.isfinite(native) and native > 0 else fps
+        i = 0
+        while True:
+            ok, image = cap.read()
+            if not ok:
+                break
+            msec = cap.get(cv2.CAP_PROP_POS_MSEC)
+            ts = msec / 1e3 if msec and msec > 0 else i / rate
+            yield Frame(i, ts, image)
+            i += 1
+        if i == 0:
+            raise InputError(f"{path}: the video holds no readable frame")
+    finally:
+        cap.release()

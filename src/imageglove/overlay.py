@@ -1,0 +1,63 @@
+"""Drawing a hand pose over its frame: caps, marker axes and the skeleton."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from imageglove.camera import CameraModel
+from imageglove.glove import GloveProfile
+from imageglove.hand import DIGITS
+
+_GREY = (150, 150, 150)
+
+
+def annotate(frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfile,
+             *, label: str = "") -> np.ndarray:
+    """A copy of the frame with the pose drawn on it.
+
+    Caps: a ring at each centroid in the cap's colour. Palm: the marker's axes (x red,
+    y green, z blue, one marker side long). Skeleton: each digit from its base through its
+    joints to the tip, in the cap's colour when tracked, grey when lost, thin when fixed.
+    """
+    out = frame_bgr.copy()
+    colors = [tuple(int(c) for c in bgr) for bgr in glove.cap_colors_bgr]
+    for i, d in enumerate(pose.digits):
+        if np.all(np.isfinite(d.tip_px)):
+            cv2.circle(out, _pt(d.tip_px), 7, colors[i], 2, cv2.LINE_AA)
+    T = pose.T_camera_palm
+    if T is not None:
+        rvec, _ = cv2.Rodrigues(T[:3, :3])
+        cv2.drawFrameAxes(out, camera.camera_matrix, camera.dist_coeffs, rvec, T[:3, 3],
+                          glove.marker.size_mm, 2)
+        joints = glove.hand.joint_points_palm(pose.angles_rad())  # (5, 4, 3)
+        wrist = glove.wrist_palm_mm
+        pts = np.concatenate([joints.reshape(-1, 3), wrist[None]])
+        cam = pts @ T[:3, :3].T + T[:3, 3]
+        if np.all(cam[:, 2] > 1.0):
+            px = camera.project(cam)
+            w = px[-1]
+            px = px[:-1].reshape(5, 4, 2)
+            for i, d in enumerate(pose.digits):
+                status = d.status.value
+                color = colors[i] if status == "tracked" else _GREY
+                thick = 1 if status == "fixed" else 2
+                chain = [w, *px[i]]
+                for a, b in zip(chain[:-1], chain[1:], strict=True):
+                    cv2.line(out, _pt(a), _pt(b), color, thick, cv2.LINE_AA)
+                for p in px[i][:3]:
+                    cv2.circle(out, _pt(p), 3, (255, 255, 255), -1, cv2.LINE_AA)
+    y = 18
+    palm = f"palm: {pose.palm_status.value}"
+    text = f"{label}  {palm}" if label else palm
+    cv2.putText(out, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
+                cv2.LINE_AA)
+    for i, d in enumerate(pose.digits):
+        y += 16
+        cv2.putText(out, f"{DIGITS[i]}: {d.status.value} {d.confidence:.2f}", (8, y),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.42, colors[i], 1, cv2.LINE_AA)
+    return out
+
+
+def _pt(p: np.ndarray) -> tuple[int, int]:
+    return int(round(float(p[0]))), int(round(float(p[1])))

@@ -1,0 +1,310 @@
+"""One frame in, one hand pose out: the thesis pipeline (fig. 4.1).
+
+camera frame → cap centroids (§4.1) + palm marker pose (§4.2) → a ray per cap in the palm
+frame (§4.3) → fingertip 3D on the digit's trajectory (§4.5) → CCD inverse kinematics
+(§4.6). ``Tracker`` is the thin stateful shell: it holds the detectors, the precomputed
+trajectories and the previous frame's pose for warm starts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from imageglove.camera import CameraModel
+from imageglove.color import CapDetector, build_lut
+from imageglove.errors import InputError
+from imageglove.fingertip import Trajectory, digit_trajectory, nearest_on_trajectory, ray_in_palm
+from imageglove.glove import GloveProfile
+from imageglove.hand import DIGITS
+from imageglove.ik import CCDOptions, solve_ccd
+from imageglove.marker import MarkerDetector, MarkerPose
+
+
+class Method(str, Enum):
+    """Which estimator turns rays into joint angles."""
+
+    THESIS = "thesis"  # trajectory + CCD, abduction at mid-range, thumb fixed
+
+
+class DigitStatus(str, Enum):
+    TRACKED = "tracked"  # measured from its cap in this frame
+    PREDICTED = "predicted"  # not seen now; carried from recent frames
+    LOST = "lost"  # not seen; the angles shown are the last known, not a measurement
+    FIXED = "fixed"  # not estimated by this method (the thesis's thumb)
+
+
+class PalmStatus(str, Enum):
+    MEASURED = "measured"
+    PREDICTED = "predicted"
+    LOST = "lost"
+
+
+#: The thesis keeps the thumb rigid; this is the pose it is held in (degrees, chain order:
+#: CM radial, CM palmar, MP, IP) — a relaxed thumb beside the index finger.
+THESIS_THUMB_DEG = (20.0, 15.0, 10.0, 10.0)
+
+
+@dataclass(frozen=True)
+class TrackerOptions:
+    """``method`` the estimator; ``ccd`` the IK settings; ``trajectory_samples`` vertices of
+    each fingertip polyline; ``max_gap_mm`` ray-to-trajectory distance above which a digit
+    is reported lost rather than snapped onto its curve; ``thumb_fixed_deg`` the thesis's
+    rigid thumb."""
+
+    method: Method = Method.THESIS
+    ccd: CCDOptions = field(default_factory=CCDOptions)
+    trajectory_samples: int = 48
+    max_gap_mm: float = 20.0
+    branch_tie_mm: float = 2.0
+    thumb_fixed_deg: tuple[float, float, float, float] = THESIS_THUMB_DEG
+
+
+@dataclass(frozen=True)
+class DigitPose:
+    """One digit in one frame.
+
+    ``tip_px`` (2,) pixels of the cap centroid (NaN when not seen); ``tip_camera`` and
+    ``tip_palm`` (3,) mm, the tip of the estimated skeleton (NaN without a palm pose);
+    ``angles_rad`` (4,) anatomical chain order; ``gap_mm`` ray–trajectory distance (NaN when
+    not measured); ``ik_residual_mm`` and ``ik_iterations`` from the solver.
+    """
+
+    name: str
+    status: DigitStatus
+    confidence: float
+    tip_px: np.ndarray
+    tip_camera: np.ndarray
+    tip_palm: np.ndarray
+    angles_rad: np.ndarray
+    gap_mm: float = math.nan
+    ik_residual_mm: float = math.nan
+    ik_iterations: int = 0
+
+
+@dataclass(frozen=True)
+class HandPose:
+    """The whole hand in one frame.
+
+    ``T_camera_palm`` (4, 4) mm, or None when the palm is lost; ``digits`` in ``DIGITS``
+    order; ``timings_ms`` per stage (thesis table 5.1's spirit).
+    """
+
+    frame_index: int
+    timestamp_s: float
+    palm_status: PalmStatus
+    T_camera_palm: np.ndarray | None
+    marker_error_px: float
+    digits: tuple[DigitPose, ...]
+    timings_ms: dict[str, float]
+
+    def digit(self, name: str) -> DigitPose:
+        return self.digits[DIGITS.index(name)]
+
+    def angles_rad(self) -> np.ndarray:
+        """(5, 4) radians."""
+        return np.stack([d.angles_rad for d in self.digits])
+
+
+#: How far (mm at the hand's depth) a cap may be from where last frame's pose puts it:
+#: a fingertip moving 1.5 m/s at 30 fps moves 50 mm a frame.
+CAP_GATE_MM = 50.0
+
+#: Slack around the hand's reachable tips when searching for caps: a cap's radius, plus
+#: what couplings and joint limits do not capture of a real hand.
+WORKSPACE_MARGIN_MM = 25.0
+
+
+def hand_workspace_palm(glove: GloveProfile, *, samples: int = 9) -> np.ndarray:
+    """Tips and joints over each digit's whole range, (N, 3) mm, palm frame: the region
+    where caps can appear once the palm's pose is known."""
+    pts = []
+    for d in glove.hand.digits:
+        lim = d.limits_rad
+        grids = [np.linspace(lo, hi, samples) for lo, hi in lim]
+        mesh = np.stack(np.meshgrid(*grids, indexing="ij"), axis=-1).reshape(-1, 4)
+        pts.append(d.joint_points_palm(mesh).reshape(-1, 3))
+    allp = np.concatenate(pts)
+    # a coarse hull is enough: keep the extreme points along many directions
+    dirs = np.random.default_rng(0).normal(size=(64, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    idx = np.unique(np.argmax(allp @ dirs.T, axis=0))
+    return allp[idx]
+
+
+_NAN2 = np.full(2, np.nan)
+_NAN3 = np.full(3, np.nan)
+
+
+def check_frame(frame_bgr: object, camera: CameraModel) -> np.ndarray:
+    """The frame as a (H, W, 3) uint8 array, or an InputError saying what is wrong."""
+    if not isinstance(frame_bgr, np.ndarray):
+        raise InputError(f"a frame must be a NumPy array, got {type(frame_bgr).__name__}")
+    if frame_bgr.dtype != np.uint8:
+        raise InputError(f"a frame must be uint8 BGR, got dtype {frame_bgr.dtype}")
+    expected = (camera.height, camera.width, 3)
+    if frame_bgr.shape != expected:
+        raise InputError(f"frame shape {frame_bgr.shape} does not match the camera "
+                         f"{expected}; use the camera file calibrated at this resolution")
+    return frame_bgr
+
+
+class Tracker:
+    """``Tracker(camera, glove).process(frame_bgr, timestamp_s) -> HandPose``."""
+
+    def __init__(self, camera: CameraModel, glove: GloveProfile, *,
+                 options: TrackerOptions | None = None) -> None:
+        self.camera = camera
+        self.glove = glove
+        self.options = options or TrackerOptions()
+        self._marker = MarkerDetector(glove.marker, camera)
+        self._caps = CapDetector(build_lut(glove.cap_colors_rgb))
+        self._workspace_palm = hand_workspace_palm(glove)
+        self._trajectories: tuple[Trajectory, ...] = tuple(
+            digit_trajectory(d, samples=self.options.trajectory_samples)
+            for d in glove.hand.digits)
+        self._thumb = glove.hand.digit("thumb").clamp(
+            np.radians(np.array(self.options.thumb_fixed_deg)))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame (warm starts start again from the open hand)."""
+        self._frame_index = 0
+        self._marker.reset()
+        angles = np.zeros((5, 4))
+        angles[0] = self._thumb
+        self._angles = angles
+        self._tracked_last = np.zeros(5, dtype=bool)
+        # θ2 one frame further back, for a constant-velocity guess of this frame's θ2
+        self._theta2_before = angles[:, 2].copy()
+
+    def process(self, frame_bgr: np.ndarray, timestamp_s: float) -> HandPose:
+        frame = check_frame(frame_bgr, self.camera)
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        marker = self._marker.detect(frame)
+        t1 = time.perf_counter()
+        if marker is None:
+            caps = self._caps.detect(frame)
+        else:
+            expected, gate = self._expected_caps(marker.T_camera_palm)
+            caps = self._caps.detect(frame, roi=self._hand_roi(marker.T_camera_palm),
+                                     expected_px=expected, gate_px=gate)
+        t2 = time.perf_counter()
+        timings["marker_ms"] = (t1 - t0) * 1e3
+        timings["caps_ms"] = (t2 - t1) * 1e3
+        if marker is None:
+            pose = self._lost(caps.pixels, timestamp_s, timings)
+        else:
+            pose = self._estimate(marker, caps, timestamp_s, timings)
+        timings["total_ms"] = (time.perf_counter() - t0) * 1e3
+        self._frame_index += 1
+        return pose
+
+    # ------------------------------------------------------------------ internals
+
+    def _expected_caps(self, T_camera_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Where the last known hand puts each cap under this frame's palm pose, (5, 2) px,
+        and how far from it a cap may be, (5,) px: ``CAP_GATE_MM`` for digits tracked last
+        frame, anywhere near the hand for the others (reacquisition)."""
+        tips = self.glove.hand.tips_palm(self._angles)
+        p = tips @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
+        if np.any(p[:, 2] < 50.0):
+            return np.full((5, 2), np.nan), np.full(5, np.inf)
+        gate = np.where(self._tracked_last,
+                        self.camera.fx * CAP_GATE_MM / float(np.min(p[:, 2])), np.inf)
+        return self.camera.project(p), gate
+
+    def _hand_roi(self, T_camera_palm: np.ndarray) -> tuple[int, int, int, int] | None:
+        """The image box the hand can occupy given the palm pose (None: the whole frame)."""
+        p = self._workspace_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
+        z = p[:, 2]
+        if np.any(z < 50.0):
+            return None
+        uv = self.camera.project(p)
+        margin = self.camera.fx * WORKSPACE_MARGIN_MM / float(np.min(z))
+        lo = np.floor(uv.min(axis=0) - margin)
+        hi = np.ceil(uv.max(axis=0) + margin) + 1
+        return int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])
+
+    def _lost(self, pixels: np.ndarray, timestamp_s: float,
+              timings: dict[str, float]) -> HandPose:
+        digits = tuple(
+            DigitPose(name, DigitStatus.LOST, 0.0, pixels[i].copy(), _NAN3, _NAN3,
+                      self._angles[i].copy())
+            for i, name in enumerate(DIGITS))
+        timings.setdefault("fingertip_ms", 0.0)
+        timings.setdefault("ik_ms", 0.0)
+        self._tracked_last = np.zeros(5, dtype=bool)
+        return HandPose(self._frame_index, float(timestamp_s), PalmStatus.LOST, None,
+                        math.nan, digits, timings)
+
+    def _estimate(self, marker: MarkerPose, caps, timestamp_s: float,
+                  timings: dict[str, float]) -> HandPose:
+        T = marker.T_camera_palm
+        hand = self.glove.hand
+        opts = self.options
+        t_fingertip = 0.0
+        t_ik = 0.0
+        digits: list[DigitPose] = []
+        rays = self.camera.pixel_to_ray(np.nan_to_num(caps.pixels))
+        for i, name in enumerate(DIGITS):
+            digit = hand.digits[i]
+            seen = bool(caps.seen[i])
+            if name == "thumb":
+                angles = self._thumb
+                tip_palm = digit.tip_palm(angles)
+                digits.append(DigitPose(name, DigitStatus.FIXED, 0.0, caps.pixels[i].copy(),
+                                        _to_camera(T, tip_palm), tip_palm, angles.copy()))
+                continue
+            if not seen:
+                angles = self._angles[i]
+                tip_palm = digit.tip_palm(angles)
+                digits.append(DigitPose(name, DigitStatus.LOST, 0.0, _NAN2,
+                                        _to_camera(T, tip_palm), tip_palm, angles.copy()))
+                continue
+            ta = time.perf_counter()
+            C, e = ray_in_palm(T, rays[i])
+            # Where the ray crosses the trajectory twice (its image folds back on itself),
+            # the crossing nearest a constant-velocity guess wins: a finger opening past
+            # the fold stays on the opening branch.
+            guess = 2.0 * self._angles[i, 2] - self._theta2_before[i] \
+                if self._tracked_last[i] else self._angles[i, 2]
+            hit = nearest_on_trajectory(C, e, self._trajectories[i],
+                                        previous_theta2_rad=float(guess),
+                                        tie_mm=opts.branch_tie_mm)
+            tb = time.perf_counter()
+            start = self._angles[i]
+            result = solve_ccd(digit, hit.point_palm, start, options=opts.ccd)
+            tc = time.perf_counter()
+            t_fingertip += tb - ta
+            t_ik += tc - tb
+            angles = result.angles_rad
+            tip_palm = digit.tip_palm(angles)
+            if hit.gap_mm > opts.max_gap_mm:
+                status, confidence = DigitStatus.LOST, 0.0
+                angles = self._angles[i]
+                tip_palm = digit.tip_palm(angles)
+            else:
+                status = DigitStatus.TRACKED
+                confidence = float(caps.confidence[i]) * math.exp(
+                    -((hit.gap_mm / (0.25 * opts.max_gap_mm)) ** 2))
+                self._theta2_before[i] = self._angles[i, 2]
+                self._angles[i] = angles
+            digits.append(DigitPose(name, status, confidence, caps.pixels[i].copy(),
+                                    _to_camera(T, tip_palm), tip_palm, angles.copy(),
+                                    gap_mm=hit.gap_mm, ik_residual_mm=result.residual_mm,
+                                    ik_iterations=result.iterations))
+        timings["fingertip_ms"] = t_fingertip * 1e3
+        timings["ik_ms"] = t_ik * 1e3
+        self._tracked_last = np.array([d.status is DigitStatus.TRACKED for d in digits])
+        return HandPose(self._frame_index, float(timestamp_s), PalmStatus.MEASURED, T.copy(),
+                        float(marker.reprojection_error_px), tuple(digits), timings)
+
+
+def _to_camera(T_camera_palm: np.ndarray, p_palm: np.ndarray) -> np.ndarray:
+    return T_camera_palm[:3, :3] @ p_palm + T_camera_palm[:3, 3]
