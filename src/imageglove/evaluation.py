@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from imageglove.errors import InputError
 from imageglove.hand import DIGITS
 from imageglove.io.posestream import PoseStream
 
@@ -63,7 +64,8 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
     """
     common, ie, it = np.intersect1d(estimate.frames, truth.frames, return_indices=True)
     if common.size == 0:
-        raise ValueError("the estimate and the truth share no frame numbers")
+        raise InputError("the estimate and the truth share no frame numbers; score a pose "
+                         "stream against the truth of the same recording")
     cap_vis = _truth_field(truth, "cap_visible_fraction", (5,), 1.0)[it]
     marker_vis = _truth_field(truth, "marker_visible_fraction", (), 1.0)[it]
     palm_ok = estimate.palm_status[ie] != "lost"

@@ -50,13 +50,19 @@ def annotate(frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfi
     y = 18
     palm = f"palm: {pose.palm_status.value}"
     text = f"{label}  {palm}" if label else palm
-    cv2.putText(out, text, (8, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
-                cv2.LINE_AA)
+    _text(out, text, (8, y), 0.5, (255, 255, 255))
     for i, d in enumerate(pose.digits):
         y += 16
-        cv2.putText(out, f"{DIGITS[i]}: {d.status.value} {d.confidence:.2f}", (8, y),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.42, colors[i], 1, cv2.LINE_AA)
+        _text(out, f"{DIGITS[i]}: {d.status.value} {d.confidence:.2f}", (8, y), 0.42,
+              colors[i])
     return out
+
+
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float,
+          color: tuple[int, ...]) -> None:
+    """Text with a dark outline, legible on any background."""
+    for c, t in (((0, 0, 0), 3), (color, 1)):
+        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, c, t, cv2.LINE_AA)
 
 
 def _pt(p: np.ndarray) -> tuple[int, int]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,6 +11,10 @@ import cv2
 import numpy as np
 
 from imageglove.errors import InputError
+
+# FFmpeg's own log lines ("moov atom not found") would follow our one-line error; OpenCV
+# reads this when it first opens a video, so it must be set before that.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 
