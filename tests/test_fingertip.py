@@ -72,21 +72,3 @@ def test_ray_through_a_coupled_tip_recovers_it(rng: np.random.Generator) -> None
             hit = nearest_on_trajectory(C, e, traj)
             assert np.linalg.norm(hit.point_palm - truth) < 0.5
             assert abs(hit.theta2_rad - th2) < np.radians(1.0)
-
-
-def test_previous_theta2_breaks_ties_between_crossings() -> None:
-    # a U-shaped curve crossed twice by a ray along x: at x = ±5, θ2 = 0.25 and 0.75
-    x = np.linspace(-10, 10, 21)
-    pts = np.column_stack([x, np.zeros_like(x), 0.1 * x**2 - 2.5])
-    traj = Trajectory(np.linspace(0, 1, 21), pts)
-    C, e = np.array([-100.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
-    assert nearest_on_trajectory(C, e, traj, previous_theta2_rad=0.1).theta2_rad \
-        == pytest.approx(0.25, abs=1e-9)
-    assert nearest_on_trajectory(C, e, traj, previous_theta2_rad=0.9).theta2_rad \
-        == pytest.approx(0.75, abs=1e-9)
-    # a clear winner is kept whatever the previous frame said
-    lifted = pts.copy()
-    lifted[11:, 1] += 20.0  # the right crossing is now 20 mm to the side
-    lone = nearest_on_trajectory(C, e, Trajectory(np.linspace(0, 1, 21), lifted),
-                                 previous_theta2_rad=0.9)
-    assert lone.theta2_rad == pytest.approx(0.25, abs=1e-9)

@@ -33,7 +33,7 @@ def test_fk_ik_fk_round_trip_from_a_warm_start(u: float, du: float) -> None:
     goal = d.tip_palm(truth)
     r = solve_ccd(d, goal, start)
     assert r.converged and r.residual_mm <= CCDOptions().tolerance_mm
-    np.testing.assert_allclose(d.tip_palm(r.angles_rad), goal, atol=0.06)
+    assert np.linalg.norm(d.tip_palm(r.angles_rad) - goal) <= CCDOptions().tolerance_mm + 1e-9
 
 
 def test_undo_if_worse_never_increases_the_residual(rng: np.random.Generator) -> None:

@@ -37,10 +37,16 @@ def _stats(values: np.ndarray, prefix: str) -> dict[str, float]:
 
 
 def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """Angle of ``R_aᵀ R_b`` in degrees, for stacks (N, 3, 3)."""
+    """Angle of ``R_aᵀ R_b`` in degrees, for stacks (N, 3, 3).
+
+    ``atan2(|axis·sin|, cos)`` rather than ``arccos`` of the trace: arccos loses all
+    precision near zero, and rounding in a file can push the trace past 3.
+    """
     M = np.einsum("nji,njk->nik", R_a, R_b)
-    c = np.clip((np.trace(M, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    return np.degrees(np.arccos(c))
+    c = (np.trace(M, axis1=1, axis2=2) - 1.0) / 2.0
+    v = np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]],
+                 axis=1)
+    return np.degrees(np.arctan2(np.linalg.norm(v, axis=1) / 2.0, c))
 
 
 def _truth_field(truth: PoseStream, key: str, shape: tuple[int, ...], fill: float

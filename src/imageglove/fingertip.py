@@ -8,7 +8,7 @@ curve (eqs. 4.11–4.14).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,24 +27,29 @@ class Trajectory:
 
     theta2_rad: np.ndarray
     points_palm: np.ndarray
+    # per-segment constants of eqs. 4.11-4.14, computed once per trajectory
+    segment_vectors: np.ndarray = field(init=False, repr=False, compare=False)
+    segment_lengths_sq: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.theta2_rad, dtype=np.float64)
         p = np.asarray(self.points_palm, dtype=np.float64)
         if t.ndim != 1 or p.shape != (t.size, 3) or t.size < 2:
             raise ValueError("a trajectory needs M >= 2 angles and (M, 3) points")
-        for a in (t, p):
+        d = np.diff(p, axis=0)
+        dd = np.einsum("ij,ij->i", d, d)
+        for a in (t, p, d, dd):
             a.setflags(write=False)
         object.__setattr__(self, "theta2_rad", t)
         object.__setattr__(self, "points_palm", p)
+        object.__setattr__(self, "segment_vectors", d)
+        object.__setattr__(self, "segment_lengths_sq", dd)
 
     @property
     def starts(self) -> np.ndarray:
+        """(M-1, 3) mm: each segment's start P."""
         return self.points_palm[:-1]
 
-    @property
-    def directions(self) -> np.ndarray:
-        return np.diff(self.points_palm, axis=0)
 
 
 def digit_trajectory(digit: DigitModel, *, samples: int = 48,
@@ -91,30 +96,28 @@ def ray_in_palm(T_camera_palm: np.ndarray, ray_camera: np.ndarray
     return -R.T @ t, R.T @ ray_camera
 
 
-def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory, *,
-                          previous_theta2_rad: float | None = None,
-                          tie_mm: float = 2.0) -> RayHit:
+def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory) -> RayHit:
     """Eqs. 4.11–4.14 over every segment at once; the hit with the smallest |QR| wins.
-
-    A ray seen along the palm's normal often meets the curve twice (an extended finger and
-    a curled one project to nearby pixels). The thesis takes the global minimum, which
-    picks between such crossings by noise. With ``previous_theta2_rad`` given, every local
-    minimum of the gap along the curve within ``tie_mm`` of the smallest is a candidate and
-    the one nearest the previous frame's θ2 wins — the same warm start the thesis's CCD uses.
 
     Parameters
     ----------
     C : (3,) mm, palm frame; the ray's origin
     e : (3,) palm frame; the ray's direction (need not be unit)
     traj : the digit's trajectory
-    previous_theta2_rad : last frame's θ2, radians, or None
-    tie_mm : gaps within this of the smallest count as ties
+
+    Notes
+    -----
+    Where the ray meets the curve twice, the global minimum decides, as in the thesis.
+    Preferring the crossing nearest the previous frame's θ2 (plain or constant-velocity,
+    at weights of 10–60 mm per radian) was tried and made the bench worse: once a
+    partly hidden cap pushes the choice onto the wrong crossing, continuity keeps it there
+    (open hand p95 fingertip error 1.4 → 33 mm).
     """
     P = traj.starts
-    d = traj.directions
+    d = traj.segment_vectors
     CP = P - C
     ee = float(e @ e)
-    dd = np.einsum("ij,ij->i", d, d)
+    dd = traj.segment_lengths_sq
     ed = d @ e
     cpe = CP @ e
     cpd = np.einsum("ij,ij->i", CP, d)
@@ -130,15 +133,9 @@ def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory, *,
     t = np.where(clamp, ((R - C) @ e) / ee, t)
     Q = C + t[:, None] * e
     gaps = np.linalg.norm(Q - R, axis=1)
-    th = traj.theta2_rad
-    theta2s = th[:-1] + s * np.diff(th)
     k = int(np.argmin(gaps))
-    if previous_theta2_rad is not None:
-        padded = np.concatenate([[np.inf], gaps, [np.inf]])
-        local_min = (gaps <= padded[:-2]) & (gaps <= padded[2:])
-        ties = np.flatnonzero(local_min & (gaps <= gaps[k] + tie_mm))
-        k = int(ties[np.argmin(np.abs(theta2s[ties] - previous_theta2_rad))])
-    theta2 = float(theta2s[k])
+    th = traj.theta2_rad
+    theta2 = float(th[k] + s[k] * (th[k + 1] - th[k]))
     return RayHit(point_palm=Q[k], trajectory_point_palm=R[k], gap_mm=float(gaps[k]),
                   theta2_rad=theta2, t_mm=float(t[k] * np.sqrt(ee)), segment=k)
 

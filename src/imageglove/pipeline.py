@@ -60,7 +60,6 @@ class TrackerOptions:
     ccd: CCDOptions = field(default_factory=CCDOptions)
     trajectory_samples: int = 48
     max_gap_mm: float = 20.0
-    branch_tie_mm: float = 2.0
     thumb_fixed_deg: tuple[float, float, float, float] = THESIS_THUMB_DEG
 
 
@@ -179,8 +178,6 @@ class Tracker:
         angles[0] = self._thumb
         self._angles = angles
         self._tracked_last = np.zeros(5, dtype=bool)
-        # θ2 one frame further back, for a constant-velocity guess of this frame's θ2
-        self._theta2_before = angles[:, 2].copy()
 
     def process(self, frame_bgr: np.ndarray, timestamp_s: float) -> HandPose:
         frame = check_frame(frame_bgr, self.camera)
@@ -269,14 +266,7 @@ class Tracker:
                 continue
             ta = time.perf_counter()
             C, e = ray_in_palm(T, rays[i])
-            # Where the ray crosses the trajectory twice (its image folds back on itself),
-            # the crossing nearest a constant-velocity guess wins: a finger opening past
-            # the fold stays on the opening branch.
-            guess = 2.0 * self._angles[i, 2] - self._theta2_before[i] \
-                if self._tracked_last[i] else self._angles[i, 2]
-            hit = nearest_on_trajectory(C, e, self._trajectories[i],
-                                        previous_theta2_rad=float(guess),
-                                        tie_mm=opts.branch_tie_mm)
+            hit = nearest_on_trajectory(C, e, self._trajectories[i])
             tb = time.perf_counter()
             start = self._angles[i]
             result = solve_ccd(digit, hit.point_palm, start, options=opts.ccd)
@@ -293,7 +283,6 @@ class Tracker:
                 status = DigitStatus.TRACKED
                 confidence = float(caps.confidence[i]) * math.exp(
                     -((hit.gap_mm / (0.25 * opts.max_gap_mm)) ** 2))
-                self._theta2_before[i] = self._angles[i, 2]
                 self._angles[i] = angles
             digits.append(DigitPose(name, status, confidence, caps.pixels[i].copy(),
                                     _to_camera(T, tip_palm), tip_palm, angles.copy(),

@@ -64,7 +64,7 @@ def pose_record(*, frame_index: int, timestamp_s: float, palm_status: str,
         "timestamp_s": round(float(timestamp_s), 6),
         "palm": {
             "status": palm_status,
-            "T_camera_palm": _list(T_camera_palm, 5),
+            "T_camera_palm": _list(T_camera_palm, 7),
             "marker_error_px": (round(float(marker_error_px), 4)
                                 if math.isfinite(marker_error_px) else None),
         },
