@@ -72,3 +72,78 @@ def test_ray_through_a_coupled_tip_recovers_it(rng: np.random.Generator) -> None
             hit = nearest_on_trajectory(C, e, traj)
             assert np.linalg.norm(hit.point_palm - truth) < 0.5
             assert abs(hit.theta2_rad - th2) < np.radians(1.0)
+
+
+# ----------------------------------------------------------------- the coupled-tip surface
+
+from imageglove.fingertip import (  # noqa: E402
+    digit_profile,
+    estimate_on_surface,
+    surface_hits,
+)
+
+FACING = np.eye(4)
+FACING[:3, :3] = np.diag([1.0, -1.0, -1.0])
+FACING[:3, 3] = [10.0, 20.0, 450.0]
+
+
+def _ray_to(T: np.ndarray, p_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    p_cam = T[:3, :3] @ p_palm + T[:3, 3]
+    return ray_in_palm(T, p_cam / np.linalg.norm(p_cam))
+
+
+@pytest.mark.parametrize("name", ["thumb", "index", "middle", "ring", "little"])
+def test_surface_hits_contain_the_true_pose(name: str, rng: np.random.Generator) -> None:
+    glove = default_glove()
+    d = glove.hand.digit(name)
+    prof = digit_profile(d, samples=200)
+    found = 0
+    for _ in range(40):
+        th2 = rng.uniform(0.02, 0.98) * d.limits_rad[2, 1]
+        abd = rng.uniform(*d.limits_rad[0])
+        truth = d.coupled_angles(np.array([th2]), abd)[0]
+        C, e = _ray_to(FACING, d.tip_palm(truth))
+        Tb = d.T_palm_base
+        hits = surface_hits(Tb[:3, :3].T @ (C - Tb[:3, 3]), Tb[:3, :3].T @ e, prof)
+        for h in hits:
+            # every hit is on the ray and on the surface
+            p_palm = Tb[:3, :3] @ h.point_base + Tb[:3, 3]
+            on_ray = np.linalg.norm(np.cross(p_palm - C, e))
+            on_surface = d.tip_palm(d.coupled_angles(np.array([h.theta2_rad]),
+                                                     d.abduction_sign * h.theta0_rad)[0])
+            assert on_ray < 1e-6
+            assert np.linalg.norm(on_surface - p_palm) < 0.3  # polyline chord vs curve
+        err = [abs(h.theta2_rad - th2) + abs(d.abduction_sign * h.theta0_rad - abd)
+               for h in hits]
+        found += bool(err) and min(err) < np.radians(0.5)
+    assert found >= 38  # grazing rays may miss the polyline's chords
+
+
+def test_estimate_on_surface_recovers_abduction_and_flexion(rng: np.random.Generator) -> None:
+    d = default_glove().hand.digit("index")
+    prof = digit_profile(d)
+    errs = []
+    for _ in range(30):
+        truth = d.coupled_angles(np.array([rng.uniform(0.1, 1.5)]), rng.uniform(-0.3, 0.3))[0]
+        C, e = _ray_to(FACING, d.tip_palm(truth))
+        est = estimate_on_surface(d, prof, C, e, truth + rng.normal(0, 0.05, 4))
+        errs.append(np.degrees(np.abs(est.angles_rad - truth)).max())
+        assert est.gap_mm < 0.5 and 0.0 <= est.geometry <= 1.0  # chords can graze-miss
+    assert np.median(errs) < 0.5
+
+
+def test_a_ray_that_misses_reports_its_gap() -> None:
+    d = default_glove().hand.digit("middle")
+    truth = d.coupled_angles(np.array([0.8]), 0.0)[0]
+    tip = d.tip_palm(truth)
+    side = d.T_palm_base[:3, :3] @ np.array([0.0, 1.0, 0.0])  # across the finger
+    C = tip + 450.0 * np.array([0.0, 0.0, 1.0]) + 8.0 * side
+    e = (tip + 8.0 * side - C) / 450.0
+    e /= np.linalg.norm(e)
+    est = estimate_on_surface(d, digit_profile(d), C, e, truth)
+    # abduction can absorb a sideways miss only within its ±20° limits; far out, a gap
+    far = C + 200.0 * side
+    e2 = (tip + 200.0 * side - far) / np.linalg.norm(tip + 200.0 * side - far)
+    miss = estimate_on_surface(d, digit_profile(d), far, e2, truth)
+    assert est.gap_mm < 1.0
+    assert miss.gap_mm > 50.0 and miss.solutions == 0

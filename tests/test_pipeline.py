@@ -11,7 +11,9 @@ from imageglove.errors import InputError
 from imageglove.evaluation import score
 from imageglove.glove import default_glove
 from imageglove.io.posestream import stream_from_records
-from imageglove.pipeline import DigitStatus, Method, PalmStatus, Tracker
+from imageglove.pipeline import DigitStatus, Method, PalmStatus, Tracker, TrackerOptions
+from imageglove.synth.motions import MotionName, make_motion
+from imageglove.synth.render import GloveRenderer
 
 CAMERA = default_camera()
 GLOVE = default_glove()
@@ -47,7 +49,7 @@ def test_thesis_method_cannot_see_abduction_or_the_thumb(thesis_runs: dict) -> N
 
 def test_pose_contents_and_statuses() -> None:
     seq = render_sequence("open", CAMERA, GLOVE, frames=3, seed=7)
-    tracker = Tracker(CAMERA, GLOVE)
+    tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method=Method.THESIS))
     pose = tracker.process(seq.images[0], 0.0)
     assert pose.palm_status is PalmStatus.MEASURED
     assert pose.digit("thumb").status is DigitStatus.FIXED
@@ -72,10 +74,10 @@ def test_no_marker_means_palm_lost_and_no_confident_digit() -> None:
     assert all(np.all(np.isnan(d.tip_camera)) for d in pose.digits)
 
 
-def test_a_hidden_cap_is_reported_lost() -> None:
+def test_a_hidden_cap_is_reported_lost_by_the_thesis_method() -> None:
     seq = render_sequence("open", CAMERA, GLOVE, frames=2, seed=3)
     frame = seq.images[1].copy()
-    tracker = Tracker(CAMERA, GLOVE)
+    tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method=Method.THESIS))
     tracker.process(seq.images[0], 0.0)
     # paint over the index cap with the glove's grey: the cap is no longer visible
     u, v = np.round(seq.truth[1]["digits"]["index"]["tip_px"]).astype(int)
@@ -95,3 +97,105 @@ def test_a_hidden_cap_is_reported_lost() -> None:
 def test_garbage_frames_are_rejected(frame: object, message: str) -> None:
     with pytest.raises(InputError, match=message):
         Tracker(CAMERA, GLOVE).process(frame, 0.0)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------- the full method
+
+
+@pytest.fixture(scope="module")
+def both_methods() -> dict[str, dict[str, dict]]:
+    out: dict[str, dict[str, dict]] = {"thesis": {}, "full": {}}
+    for i, name in enumerate(("fist", "scissors", "open", "free")):
+        seq = render_sequence(name, CAMERA, GLOVE, frames=45, seed=200 + i)
+        truth = stream_from_records(list(seq.truth))
+        for m in (Method.THESIS, Method.FULL):
+            est = track_sequence(seq, CAMERA, GLOVE, m)
+            out[m.value][name] = score(stream_from_records(est), truth)
+    return out
+
+
+def test_full_method_is_at_least_as_accurate_as_the_thesis(both_methods: dict) -> None:
+    """Regression pin (issue 3): on the thesis's four experiments the full method is no
+    worse than the thesis method, pooled over the experiments."""
+    def pooled(method: str, key: str) -> float:
+        return float(np.mean([both_methods[method][n][key] for n in both_methods[method]]))
+    assert pooled("full", "all_joints_error_deg_median") <= pooled(
+        "thesis", "all_joints_error_deg_median")
+    assert pooled("full", "fingertip_error_mm_median") <= pooled(
+        "thesis", "fingertip_error_mm_median")
+
+
+def test_full_method_estimates_the_thumb(both_methods: dict) -> None:
+    free_full, free_thesis = both_methods["full"]["free"], both_methods["thesis"]["free"]
+    assert free_full["thumb_error_deg_median"] < 6.0
+    assert free_full["thumb_error_deg_median"] < free_thesis["thumb_error_deg_median"]
+    for name in ("fist", "scissors", "open"):
+        assert both_methods["full"][name]["thumb_tip_error_mm_median"] < 15.0
+
+
+def test_full_method_recovers_a_spread_hand() -> None:
+    """Abduction the thesis cannot see: an open hand with the fingers spread."""
+    spread = np.radians([0.0, 12.0, 3.0, -8.0, -16.0])
+    motion = make_motion(MotionName.OPEN, GLOVE, n_frames=30, fps=30.0, distance_mm=450.0,
+                         rng=np.random.default_rng(9))
+    angles = motion.angles_rad.copy()
+    angles[:, 1:, 0] = spread[1:]
+    renderer = GloveRenderer(CAMERA, GLOVE, rng=np.random.default_rng(10))
+    trackers = {m: Tracker(CAMERA, GLOVE, options=TrackerOptions(method=m)) for m in Method}
+    errs: dict[Method, list[float]] = {m: [] for m in Method}
+    for k in range(30):
+        img = renderer.render(motion.T_camera_palm[k], angles[k]).image_bgr
+        for m, tr in trackers.items():
+            est = tr.process(img, k / 30).angles_rad()
+            errs[m] += list(np.degrees(np.abs(est[1:, 0] - angles[k, 1:, 0])))
+    assert np.median(errs[Method.FULL]) < 2.0
+    assert np.median(errs[Method.THESIS]) > 5.0
+
+
+def _painted(frame: np.ndarray, px: list[float], half: int = 22) -> np.ndarray:
+    out = frame.copy()
+    u, v = (int(round(c)) for c in px)
+    out[max(v - half, 0):v + half, max(u - half, 0):u + half] = 170  # glove grey
+    return out
+
+
+def test_a_hidden_cap_is_predicted_then_lost_then_reacquired() -> None:
+    seq = render_sequence("open", CAMERA, GLOVE, frames=30, seed=5)
+    tracker = Tracker(CAMERA, GLOVE)  # the full method is the default
+    statuses, confidences = [], []
+    for k, (img, ts) in enumerate(zip(seq.images, seq.timestamps_s, strict=True)):
+        hidden = 5 <= k < 20  # half a second without the index cap
+        frame = _painted(img, seq.truth[k]["digits"]["index"]["tip_px"]) if hidden else img
+        d = tracker.process(frame, float(ts)).digit("index")
+        statuses.append(d.status)
+        confidences.append(d.confidence)
+    assert all(s is DigitStatus.TRACKED for s in statuses[:5])
+    predicted = [k for k, s in enumerate(statuses) if s is DigitStatus.PREDICTED]
+    lost = [k for k, s in enumerate(statuses) if s is DigitStatus.LOST]
+    assert predicted and predicted[0] == 5 and lost and lost[0] > predicted[-1]
+    assert all(k < 20 for k in predicted + lost)
+    # never a confident pose for a cap nobody saw: below any tracked one, decaying
+    c = [confidences[k] for k in predicted]
+    assert max(c) <= 0.5 and all(a >= b for a, b in zip(c[:-1], c[1:], strict=True))
+    assert all(confidences[k] == 0.0 for k in lost)
+    assert statuses[21] is DigitStatus.TRACKED  # reacquired once visible again
+
+
+def test_palm_is_predicted_over_a_short_gap_then_lost() -> None:
+    seq = render_sequence("open", CAMERA, GLOVE, frames=30, seed=6)
+    tracker = Tracker(CAMERA, GLOVE)
+    statuses = []
+    for k, (img, ts) in enumerate(zip(seq.images, seq.timestamps_s, strict=True)):
+        frame = img
+        if k >= 10:  # the marker covered from frame 10 on
+            T = np.array(seq.truth[k]["palm"]["T_camera_palm"])
+            c = CAMERA.project(T[:3, 3])
+            frame = _painted(img, c.tolist(), half=45)
+        pose = tracker.process(frame, float(ts))
+        statuses.append(pose.palm_status)
+        if pose.palm_status is PalmStatus.PREDICTED:
+            truth_T = np.array(seq.truth[k]["palm"]["T_camera_palm"])
+            assert np.linalg.norm(pose.T_camera_palm[:3, 3] - truth_T[:3, 3]) < 10.0
+    assert statuses[9] is PalmStatus.MEASURED
+    assert statuses[10] is PalmStatus.PREDICTED
+    assert statuses[-1] is PalmStatus.LOST

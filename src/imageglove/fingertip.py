@@ -8,6 +8,7 @@ curve (eqs. 4.11–4.14).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -267,3 +268,170 @@ def nearest_surface_point(c: np.ndarray, e: np.ndarray, profile: Profile,
     d = np.linalg.norm(rel - t[..., None] * e, axis=-1)
     i, j = np.unravel_index(int(np.argmin(d)), d.shape)
     return float(th0[i]), float(profile.theta2_rad[j]), float(d[i, j])
+
+
+@dataclass(frozen=True)
+class SurfaceEstimate:
+    """A digit's coupled pose from one ray (the full method).
+
+    ``angles_rad`` (4,) anatomical chain order, on the couplings; ``gap_mm`` 0 when the ray
+    meets the surface, else the miss distance; ``geometry`` in [0, 1], low when the ray
+    grazes the surface (depth along the ray poorly determined) or two solutions compete;
+    ``solutions`` how many intersections there were.
+    """
+
+    angles_rad: np.ndarray
+    gap_mm: float
+    geometry: float
+    solutions: int
+
+
+#: Near a fold two intersections a few degrees apart explain the pixel equally (a relaxed
+#: open finger at PIP 10° and its mirror at 20°); this much cost per radian of flexion tips
+#: the choice toward the more open finger. Measured on two rendered sets of the four
+#: experiments: open-hand fingertip median 9.7 → 0.8 mm and p95 39 → 3.7 mm, fist and
+#: scissors unchanged (with ``pipeline.VELOCITY_GUESS_GAIN`` 0.5).
+OPEN_PRIOR = 0.3
+
+#: Crossing sine at and above which a ray–surface intersection counts as well conditioned.
+GOOD_CROSSING = 0.25
+#: Two intersections whose (abduction, θ2) are closer than this (radians, summed) are the
+#: same solution seen twice at a segment joint.
+SAME_SOLUTION_RAD = math.radians(1.0)
+#: Abduction outside its limits by less than this still counts (then clamped).
+ABDUCTION_SLACK_RAD = math.radians(3.0)
+
+
+def _coupled_tip_base(L: tuple[float, float, float], cp: tuple[float, float, float, float],
+                      th0: float, th2: float) -> tuple[float, float, float]:
+    """Tip in the base frame on the couplings (scalar eq. 4.3 with eqs. 4.4–4.5)."""
+    a, b, g, dl = cp
+    t1 = ((a * th2 + b) * th2 + g) * th2
+    p2 = t1 + th2
+    p3 = p2 + dl * th2
+    reach = L[0] * math.cos(t1) + L[1] * math.cos(p2) + L[2] * math.cos(p3)
+    height = L[0] * math.sin(t1) + L[1] * math.sin(p2) + L[2] * math.sin(p3)
+    return math.cos(th0) * reach, math.sin(th0) * reach, height
+
+
+def refine_on_surface(digit: DigitModel, c: np.ndarray, e: np.ndarray, theta0_rad: float,
+                      theta2_rad: float, *, iterations: int = 6
+                      ) -> tuple[float, float, float]:
+    """Gauss–Newton from (θ0, θ2) to the surface point nearest the ray, on the smooth
+    surface (not the polyline): exact where a grazing ray slips between the chords, and
+    local, so started from the previous frame it stays on that frame's branch.
+
+    Parameters
+    ----------
+    c, e : (3,) the ray in the base frame (``e`` unit)
+    theta0_rad, theta2_rad : the start (DH abduction, second flexion)
+
+    Returns
+    -------
+    (theta0_rad, theta2_rad, distance_mm), both within their joint limits
+    """
+    L = (float(digit.lengths_mm[0]), float(digit.lengths_mm[1]), float(digit.lengths_mm[2]))
+    cpl = digit.coupling
+    cp = (cpl.alpha, cpl.beta, cpl.gamma, cpl.delta)
+    lo2, hi2 = float(digit.limits_rad[2, 0]), float(digit.limits_rad[2, 1])
+    a_lo, a_hi = sorted(digit.abduction_sign * float(v) for v in digit.limits_rad[0])
+    cx, cy, cz = (float(v) for v in c)
+    ex, ey, ez = (float(v) for v in e)
+
+    def residual(t0: float, t2: float) -> tuple[float, float, float]:
+        x, y, z = _coupled_tip_base(L, cp, t0, t2)
+        dx, dy, dz = x - cx, y - cy, z - cz
+        k = dx * ex + dy * ey + dz * ez
+        return dx - k * ex, dy - k * ey, dz - k * ez
+
+    t0, t2 = min(max(float(theta0_rad), a_lo), a_hi), min(max(float(theta2_rad), lo2), hi2)
+    r = residual(t0, t2)
+    h = 1e-4
+    for _ in range(iterations):
+        ra, rb = residual(t0 + h, t2), residual(t0, t2 + h)
+        j0 = [(ra[i] - r[i]) / h for i in range(3)]
+        j2 = [(rb[i] - r[i]) / h for i in range(3)]
+        a11 = sum(v * v for v in j0) + 1e-9
+        a22 = sum(v * v for v in j2) + 1e-9
+        a12 = sum(j0[i] * j2[i] for i in range(3))
+        g0 = sum(j0[i] * r[i] for i in range(3))
+        g2 = sum(j2[i] * r[i] for i in range(3))
+        det = a11 * a22 - a12 * a12
+        d0 = -(a22 * g0 - a12 * g2) / det
+        d2 = -(a11 * g2 - a12 * g0) / det
+        step = math.hypot(d0, d2)
+        if step > 0.2:  # keep each step local (radians)
+            d0, d2 = d0 * 0.2 / step, d2 * 0.2 / step
+        n0, n2 = min(max(t0 + d0, a_lo), a_hi), min(max(t2 + d2, lo2), hi2)
+        rn = residual(n0, n2)
+        if rn[0] ** 2 + rn[1] ** 2 + rn[2] ** 2 >= r[0] ** 2 + r[1] ** 2 + r[2] ** 2:
+            break
+        t0, t2, r = n0, n2, rn
+        if step < 1e-7:
+            break
+    return t0, t2, math.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2)
+
+
+#: Where the polyline has no intersection, a local refinement from the previous pose that
+#: meets the ray within this (mm) is taken before a global search.
+LOCAL_FIT_MM = 0.5
+
+
+def estimate_on_surface(digit: DigitModel, profile: Profile, C_palm: np.ndarray,
+                        e_palm: np.ndarray, previous_rad: np.ndarray) -> SurfaceEstimate:
+    """Abduction and θ2 from the ray's intersection with the coupled-tip surface; the
+    other two joints follow from the couplings (closed form along the trajectory
+    parameters — no iterative IK).
+
+    Parameters
+    ----------
+    digit, profile : the digit and its ``digit_profile``
+    C_palm, e_palm : (3,) the ray in the palm frame (``ray_in_palm``)
+    previous_rad : (4,) the last estimate; of several intersections the nearest wins
+
+    Notes
+    -----
+    Two intersections are common (the cap of an extended finger and of a curled one can
+    project to one pixel); continuity with the previous frame chooses, and when the
+    runner-up is close in the (abduction, θ2) sense as well as in the image the geometry
+    score drops.
+    """
+    T = digit.T_palm_base
+    R = T[:3, :3]
+    c = R.T @ (C_palm - T[:3, 3])
+    e = R.T @ e_palm
+    sign = digit.abduction_sign
+    lo, hi = digit.limits_rad[0]
+    hits = [h for h in surface_hits(c, e, profile)
+            if lo - ABDUCTION_SLACK_RAD <= sign * h.theta0_rad <= hi + ABDUCTION_SLACK_RAD]
+    prev_abd, prev_t2 = float(previous_rad[0]), float(previous_rad[2])
+    if hits:  # the intersection nearest the previous pose
+        cost = np.array([abs(sign * h.theta0_rad - prev_abd) + abs(h.theta2_rad - prev_t2)
+                         + OPEN_PRIOR * h.theta2_rad for h in hits])
+        order = np.argsort(cost)
+        best = hits[int(order[0])]
+        distinct = [hits[int(order[0])]]
+        for k in order[1:]:
+            h = hits[int(k)]
+            if all(abs(h.theta0_rad - d.theta0_rad) + abs(h.theta2_rad - d.theta2_rad)
+                   > SAME_SOLUTION_RAD for d in distinct):
+                distinct.append(h)
+        geometry = min(1.0, best.crossing / GOOD_CROSSING)
+        if len(distinct) > 1:
+            runner = distinct[1]
+            margin = (abs(sign * runner.theta0_rad - prev_abd)
+                      + abs(runner.theta2_rad - prev_t2)) - float(cost[order[0]])
+            geometry *= min(1.0, 0.5 + margin / math.radians(20.0))
+        # not polished on the smooth surface: along a grazing ray that drifts the depth
+        abd, t2, gap, n = sign * best.theta0_rad, best.theta2_rad, 0.0, len(distinct)
+    else:  # a grazing ray slipped between the chords, or the model cannot meet it
+        l0, l2, lgap = refine_on_surface(digit, c, e, sign * prev_abd, prev_t2)
+        if lgap <= LOCAL_FIT_MM:
+            th0, t2, gap = l0, l2, lgap
+        else:
+            th0, t2, _ = nearest_surface_point(c, e, profile, (sign * lo, sign * hi)
+                                               if sign > 0 else (sign * hi, sign * lo))
+            th0, t2, gap = refine_on_surface(digit, c, e, th0, t2)
+        abd, geometry, n = sign * th0, 0.5, 0
+    angles = digit.clamp(digit.coupled_angles(np.array([t2]), abd)[0])
+    return SurfaceEstimate(angles, float(gap), float(geometry), n)

@@ -18,17 +18,27 @@ import numpy as np
 from imageglove.camera import CameraModel
 from imageglove.color import CapDetector, build_lut
 from imageglove.errors import InputError
-from imageglove.fingertip import Trajectory, digit_trajectory, nearest_on_trajectory, ray_in_palm
+from imageglove.fingertip import (
+    Profile,
+    Trajectory,
+    digit_profile,
+    digit_trajectory,
+    estimate_on_surface,
+    nearest_on_trajectory,
+    ray_in_palm,
+)
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
 from imageglove.ik import CCDOptions, solve_ccd
 from imageglove.marker import MarkerDetector, MarkerPose
+from imageglove.tracking import FilterSettings, GapPolicy, OneEuroFilter, PalmFilter
 
 
 class Method(str, Enum):
     """Which estimator turns rays into joint angles."""
 
     THESIS = "thesis"  # trajectory + CCD, abduction at mid-range, thumb fixed
+    FULL = "full"  # ray ∩ coupled-tip surface: abduction and thumb, filtered over time
 
 
 class DigitStatus(str, Enum):
@@ -54,13 +64,17 @@ class TrackerOptions:
     """``method`` the estimator; ``ccd`` the IK settings; ``trajectory_samples`` vertices of
     each fingertip polyline; ``max_gap_mm`` ray-to-trajectory distance above which a digit
     is reported lost rather than snapped onto its curve; ``thumb_fixed_deg`` the thesis's
-    rigid thumb."""
+    rigid thumb. The full method only: ``filters`` (One Euro, ``tracking.FilterSettings``)
+    and ``gaps`` (how long unseen digits and palm are ``predicted``, ``tracking.GapPolicy``).
+    The thesis method is run as published: no filtering, no prediction."""
 
-    method: Method = Method.THESIS
+    method: Method = Method.FULL
     ccd: CCDOptions = field(default_factory=CCDOptions)
     trajectory_samples: int = 48
     max_gap_mm: float = 20.0
     thumb_fixed_deg: tuple[float, float, float, float] = THESIS_THUMB_DEG
+    filters: FilterSettings = field(default_factory=FilterSettings)
+    gaps: GapPolicy = field(default_factory=GapPolicy)
 
 
 @dataclass(frozen=True)
@@ -109,6 +123,11 @@ class HandPose:
         return np.stack([d.angles_rad for d in self.digits])
 
 
+#: The share of last frame's angular velocity carried into the continuity guess: the
+#: velocity tells which branch a finger took through a fold, but near a fold the
+#: per-frame angles are noisy, so only half of it is trusted (see ``fingertip.OPEN_PRIOR``).
+VELOCITY_GUESS_GAIN = 0.5
+
 #: How far (mm at the hand's depth) a cap may be from where last frame's pose puts it:
 #: a fingertip moving 1.5 m/s at 30 fps moves 50 mm a frame.
 CAP_GATE_MM = 50.0
@@ -153,56 +172,188 @@ def check_frame(frame_bgr: object, camera: CameraModel) -> np.ndarray:
 
 
 class Tracker:
-    """``Tracker(camera, glove).process(frame_bgr, timestamp_s) -> HandPose``."""
+    """``Tracker(camera, glove).process(frame_bgr, timestamp_s) -> HandPose``.
+
+    The thin stateful shell around the per-frame estimators: it holds the detectors, the
+    precomputed trajectories and surfaces, the previous pose (warm starts, continuity, the
+    cap search) and, for the full method, the filters and the time each digit and the palm
+    were last seen.
+    """
 
     def __init__(self, camera: CameraModel, glove: GloveProfile, *,
                  options: TrackerOptions | None = None) -> None:
         self.camera = camera
         self.glove = glove
         self.options = options or TrackerOptions()
+        self._full = self.options.method is Method.FULL
         self._marker = MarkerDetector(glove.marker, camera)
         self._caps = CapDetector(build_lut(glove.cap_colors_rgb))
         self._workspace_palm = hand_workspace_palm(glove)
         self._trajectories: tuple[Trajectory, ...] = tuple(
             digit_trajectory(d, samples=self.options.trajectory_samples)
             for d in glove.hand.digits)
+        self._profiles: tuple[Profile, ...] = tuple(
+            digit_profile(d, samples=self.options.trajectory_samples)
+            for d in glove.hand.digits)
         self._thumb = glove.hand.digit("thumb").clamp(
             np.radians(np.array(self.options.thumb_fixed_deg)))
+        filters = self.options.filters
+        self._palm_filter = PalmFilter(filters)
+        self._angle_filters = [OneEuroFilter(filters.angles) for _ in DIGITS]
         self.reset()
 
     def reset(self) -> None:
-        """Forget the previous frame (warm starts start again from the open hand)."""
+        """Forget the past (warm starts start again from the open hand)."""
         self._frame_index = 0
         self._marker.reset()
         angles = np.zeros((5, 4))
         angles[0] = self._thumb
         self._angles = angles
+        self._before = angles.copy()  # the frame before, for constant-velocity guesses
         self._tracked_last = np.zeros(5, dtype=bool)
+        self._last_seen_s = np.full(5, -np.inf)
+        self._palm_seen_s = -np.inf
+        self._palm_filter.reset()
+        for f in self._angle_filters:
+            f.reset()
 
     def process(self, frame_bgr: np.ndarray, timestamp_s: float) -> HandPose:
         frame = check_frame(frame_bgr, self.camera)
+        ts = float(timestamp_s)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         marker = self._marker.detect(frame)
         t1 = time.perf_counter()
-        if marker is None:
+        timings["marker_ms"] = (t1 - t0) * 1e3
+        palm_status, T_meas, T_out, palm_weight = self._palm(marker, ts)
+        if T_meas is None:
             caps = self._caps.detect(frame)
         else:
-            expected, gate = self._expected_caps(marker.T_camera_palm)
-            caps = self._caps.detect(frame, roi=self._hand_roi(marker.T_camera_palm),
+            expected, gate = self._expected_caps(T_meas)
+            caps = self._caps.detect(frame, roi=self._hand_roi(T_meas),
                                      expected_px=expected, gate_px=gate)
         t2 = time.perf_counter()
-        timings["marker_ms"] = (t1 - t0) * 1e3
         timings["caps_ms"] = (t2 - t1) * 1e3
-        if marker is None:
-            pose = self._lost(caps.pixels, timestamp_s, timings)
+        if T_meas is None or T_out is None:
+            pose = self._lost(caps.pixels, ts, timings)
         else:
-            pose = self._estimate(marker, caps, timestamp_s, timings)
+            digits = self._digits(T_meas, T_out, caps, ts, palm_weight, timings)
+            error = math.nan if marker is None else float(marker.reprojection_error_px)
+            pose = HandPose(self._frame_index, ts, palm_status, T_out.copy(), error,
+                            digits, timings)
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
         self._frame_index += 1
         return pose
 
     # ------------------------------------------------------------------ internals
+
+    def _palm(self, marker: MarkerPose | None, ts: float
+              ) -> tuple[PalmStatus, np.ndarray | None, np.ndarray | None, float]:
+        """Status, the pose to measure rays with, the pose to report, and a weight (0–1)
+        that scales digit confidences when the palm is only predicted."""
+        gap = self.options.gaps
+        if marker is not None:
+            self._palm_seen_s = ts
+            T = marker.T_camera_palm
+            out = self._palm_filter.update(T, ts) if self._full else T
+            return PalmStatus.MEASURED, T, out, 1.0
+        unseen = ts - self._palm_seen_s
+        if self._full and unseen <= gap.predict_s:
+            T_pred = self._palm_filter.predict(ts, unseen)
+            if T_pred is not None:
+                return (PalmStatus.PREDICTED, T_pred, T_pred,
+                        gap.confidence(unseen) / gap.confidence_start)
+        self._palm_filter.reset()
+        return PalmStatus.LOST, None, None, 0.0
+
+    def _digits(self, T_meas: np.ndarray, T_out: np.ndarray, caps, ts: float,
+                palm_weight: float, timings: dict[str, float]) -> tuple[DigitPose, ...]:
+        hand = self.glove.hand
+        opts = self.options
+        t_fingertip = t_ik = 0.0
+        digits: list[DigitPose] = []
+        rays = self.camera.pixel_to_ray(np.nan_to_num(caps.pixels))
+        for i, name in enumerate(DIGITS):
+            digit = hand.digits[i]
+            px = caps.pixels[i].copy()
+            if name == "thumb" and not self._full:
+                angles = self._thumb
+                tip = digit.tip_palm(angles)
+                digits.append(DigitPose(name, DigitStatus.FIXED, 0.0, px,
+                                        _to_camera(T_out, tip), tip, angles.copy()))
+                continue
+            measured = None
+            if caps.seen[i]:
+                ta = time.perf_counter()
+                C, e = ray_in_palm(T_meas, rays[i])
+                if self._full:
+                    est = estimate_on_surface(digit, self._profiles[i], C, e,
+                                              self._continuity_guess(i, ts))
+                    tb = time.perf_counter()
+                    gap, quality, raw = est.gap_mm, est.geometry, est.angles_rad
+                    residual, iterations = est.gap_mm, 0
+                else:
+                    hit = nearest_on_trajectory(C, e, self._trajectories[i])
+                    tb = time.perf_counter()
+                    result = solve_ccd(digit, hit.point_palm, self._angles[i],
+                                       options=opts.ccd)
+                    gap, quality, raw = hit.gap_mm, 1.0, result.angles_rad
+                    residual, iterations = result.residual_mm, result.iterations
+                tc = time.perf_counter()
+                t_fingertip += tb - ta
+                t_ik += tc - tb
+                if gap <= opts.max_gap_mm:
+                    measured = (raw, gap, quality, residual, iterations)
+            if measured is not None:
+                raw, gap, quality, residual, iterations = measured
+                angles = self._filtered(i, raw, ts)
+                confidence = (float(caps.confidence[i]) * quality * palm_weight
+                              * math.exp(-((gap / (0.25 * opts.max_gap_mm)) ** 2)))
+                self._before[i] = self._angles[i]
+                self._angles[i] = angles
+                self._last_seen_s[i] = ts
+                tip = digit.tip_palm(angles)
+                digits.append(DigitPose(name, DigitStatus.TRACKED, confidence, px,
+                                        _to_camera(T_out, tip), tip, angles.copy(),
+                                        gap_mm=gap, ik_residual_mm=residual,
+                                        ik_iterations=iterations))
+                continue
+            # not seen, or seen where the hand model cannot put it
+            angles = self._angles[i]
+            tip = digit.tip_palm(angles)
+            if self._full:
+                c = opts.gaps.confidence(ts - self._last_seen_s[i]) * palm_weight
+                status = DigitStatus.PREDICTED if c > 0.0 else DigitStatus.LOST
+            else:
+                c, status = 0.0, DigitStatus.LOST
+            digits.append(DigitPose(name, status, c, px if caps.seen[i] else _NAN2,
+                                    _to_camera(T_out, tip), tip, angles.copy()))
+        timings["fingertip_ms"] = t_fingertip * 1e3
+        timings["ik_ms"] = t_ik * 1e3
+        self._tracked_last = np.array([d.status is DigitStatus.TRACKED for d in digits])
+        return tuple(digits)
+
+    def _continuity_guess(self, i: int, ts: float) -> np.ndarray:
+        """Where digit i should be now if it kept last frame's angular velocity.
+
+        Where a cap's image path folds back (an extended and a curled finger project to
+        one pixel), the two intersections meet and part again; which one the finger took
+        is told by its velocity, not its position: the nearest to the last pose is a coin
+        toss at the fold.
+        """
+        if not self._tracked_last[i]:
+            return self._angles[i]
+        guess = self._angles[i] + VELOCITY_GUESS_GAIN * (self._angles[i] - self._before[i])
+        return self.glove.hand.digits[i].clamp(guess)
+
+    def _filtered(self, i: int, raw: np.ndarray, ts: float) -> np.ndarray:
+        """The full method's One Euro filter on digit i's angles (restarted after a gap)."""
+        if not (self._full and self.options.filters.enabled):
+            return raw
+        f = self._angle_filters[i]
+        if ts - self._last_seen_s[i] > self.options.gaps.predict_s:
+            f.reset()
+        return self.glove.hand.digits[i].clamp(f.filter(raw, ts))
 
     def _expected_caps(self, T_camera_palm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Where the last known hand puts each cap under this frame's palm pose, (5, 2) px,
@@ -237,62 +388,10 @@ class Tracker:
         timings.setdefault("fingertip_ms", 0.0)
         timings.setdefault("ik_ms", 0.0)
         self._tracked_last = np.zeros(5, dtype=bool)
+        for f in self._angle_filters:
+            f.reset()
         return HandPose(self._frame_index, float(timestamp_s), PalmStatus.LOST, None,
                         math.nan, digits, timings)
-
-    def _estimate(self, marker: MarkerPose, caps, timestamp_s: float,
-                  timings: dict[str, float]) -> HandPose:
-        T = marker.T_camera_palm
-        hand = self.glove.hand
-        opts = self.options
-        t_fingertip = 0.0
-        t_ik = 0.0
-        digits: list[DigitPose] = []
-        rays = self.camera.pixel_to_ray(np.nan_to_num(caps.pixels))
-        for i, name in enumerate(DIGITS):
-            digit = hand.digits[i]
-            seen = bool(caps.seen[i])
-            if name == "thumb":
-                angles = self._thumb
-                tip_palm = digit.tip_palm(angles)
-                digits.append(DigitPose(name, DigitStatus.FIXED, 0.0, caps.pixels[i].copy(),
-                                        _to_camera(T, tip_palm), tip_palm, angles.copy()))
-                continue
-            if not seen:
-                angles = self._angles[i]
-                tip_palm = digit.tip_palm(angles)
-                digits.append(DigitPose(name, DigitStatus.LOST, 0.0, _NAN2,
-                                        _to_camera(T, tip_palm), tip_palm, angles.copy()))
-                continue
-            ta = time.perf_counter()
-            C, e = ray_in_palm(T, rays[i])
-            hit = nearest_on_trajectory(C, e, self._trajectories[i])
-            tb = time.perf_counter()
-            start = self._angles[i]
-            result = solve_ccd(digit, hit.point_palm, start, options=opts.ccd)
-            tc = time.perf_counter()
-            t_fingertip += tb - ta
-            t_ik += tc - tb
-            angles = result.angles_rad
-            tip_palm = digit.tip_palm(angles)
-            if hit.gap_mm > opts.max_gap_mm:
-                status, confidence = DigitStatus.LOST, 0.0
-                angles = self._angles[i]
-                tip_palm = digit.tip_palm(angles)
-            else:
-                status = DigitStatus.TRACKED
-                confidence = float(caps.confidence[i]) * math.exp(
-                    -((hit.gap_mm / (0.25 * opts.max_gap_mm)) ** 2))
-                self._angles[i] = angles
-            digits.append(DigitPose(name, status, confidence, caps.pixels[i].copy(),
-                                    _to_camera(T, tip_palm), tip_palm, angles.copy(),
-                                    gap_mm=hit.gap_mm, ik_residual_mm=result.residual_mm,
-                                    ik_iterations=result.iterations))
-        timings["fingertip_ms"] = t_fingertip * 1e3
-        timings["ik_ms"] = t_ik * 1e3
-        self._tracked_last = np.array([d.status is DigitStatus.TRACKED for d in digits])
-        return HandPose(self._frame_index, float(timestamp_s), PalmStatus.MEASURED, T.copy(),
-                        float(marker.reprojection_error_px), tuple(digits), timings)
 
 
 def _to_camera(T_camera_palm: np.ndarray, p_palm: np.ndarray) -> np.ndarray:
