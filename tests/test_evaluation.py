@@ -54,3 +54,151 @@ def test_score_measures_known_offsets() -> None:
     assert s["tracked_fraction"] == pytest.approx(0.75)  # the lost frame counts against
     assert s["ms_per_frame_median"] == pytest.approx(4.5)
     assert "fingertip error" in format_table({"x": s})
+
+
+# --------------------------------------------------------------------------- temporal metrics
+
+NAMES = ("thumb", "index", "middle", "ring", "little")
+SEEN = {"cap_visible_fraction": dict.fromkeys(NAMES, 1.0), "marker_visible_fraction": 1.0}
+
+
+def _stream(tips: np.ndarray, *, T: np.ndarray | None = None, start: int = 0,
+            statuses=("fixed",) + ("tracked",) * 4, truth=None, palm="measured",
+            t0: float = 0.0) -> list[dict]:
+    """Records for tips (N, 5, 3): frame numbers from ``start``, timestamps from ``t0``."""
+    if T is None:
+        T = np.eye(4)
+        T[:3, 3] = [0, 0, 450]
+    return [pose_record(frame_index=start + i, timestamp_s=t0 + i / 30, palm_status=palm,
+                        T_camera_palm=T, digit_statuses=list(statuses),
+                        confidences=[1.0] * 5, tips_px=np.zeros((5, 2)), tips_camera=tips[i],
+                        angles_rad=np.zeros((5, 4)), truth=truth)
+            for i in range(len(tips))]
+
+
+def _circle(k: np.ndarray, *, radius: float = 60.0, step_rad: float = 0.278) -> np.ndarray:
+    """(N, 5, 3) tips on a circle facing the camera, 16.7 mm a frame (0.5 m/s at 30 fps)."""
+    phase = np.asarray(k, dtype=np.float64) * step_rad
+    centre = np.array([[0, -40.0, 450], [20, -60, 450], [0, -70, 450], [-20, -65, 450],
+                       [-40, -50, 450]])
+    offset = radius * np.stack([np.cos(phase), np.sin(phase), np.zeros_like(phase)], axis=1)
+    return centre[None] + offset[:, None, :]
+
+
+def _score(est_tips, true_tips, **kw) -> dict:
+    return score(stream_from_records(_stream(est_tips, **kw)),
+                 stream_from_records(_stream(true_tips, truth=SEEN)))
+
+
+@pytest.mark.parametrize("amplitude_mm", [0.05, 0.2, 1.0])
+def test_jitter_of_alternating_noise_is_its_amplitude(amplitude_mm: float) -> None:
+    truth = np.tile(_circle(np.zeros(1)), (60, 1, 1))
+    est = truth.copy()
+    est[:, :, 0] += amplitude_mm * (-1.0) ** np.arange(60)[:, None]
+    s = _score(est, truth)
+    assert s["jitter_mm_std"] == pytest.approx(amplitude_mm, rel=1e-3)
+    assert np.isnan(s["lag_frames"])  # a still hand has no lag
+
+
+def test_jitter_of_gaussian_noise_sums_the_axes(rng: np.random.Generator) -> None:
+    truth = np.tile(_circle(np.zeros(1)), (600, 1, 1))
+    est = truth + rng.normal(0.0, 0.1, truth.shape)
+    assert _score(est, truth)["jitter_mm_std"] == pytest.approx(0.1 * np.sqrt(3), rel=0.05)
+
+
+def test_jitter_ignores_frames_not_tracked_and_moving_hands() -> None:
+    truth = np.tile(_circle(np.zeros(1)), (40, 1, 1))
+    est = truth.copy()
+    est[::2, :, 1] += 0.3  # a 0.15 mm std square wave
+    recs = _stream(est)
+    for r in recs[:10]:  # a 5 mm jump while the digits are reported lost
+        for name in NAMES[1:]:
+            r["digits"][name]["status"] = "lost"
+            r["digits"][name]["tip_camera_mm"][0] += 5.0
+    s = score(stream_from_records(recs), stream_from_records(_stream(truth, truth=SEEN)))
+    assert s["jitter_mm_std"] == pytest.approx(0.15, rel=1e-3)
+    moving = _circle(np.arange(40))
+    assert np.isnan(_score(moving, moving)["jitter_mm_std"])
+
+
+@pytest.mark.parametrize("delay", [2.3, 0.5, 0.0, -1.5])
+def test_lag_of_a_delayed_copy_is_the_delay(delay: float) -> None:
+    k = np.arange(60)
+    s = _score(_circle(k - delay), _circle(k))
+    assert s["lag_frames"] == pytest.approx(delay, abs=0.02)
+    assert s["jitter_mm_std"] != s["jitter_mm_std"]  # NaN: nothing stands still
+
+
+def test_lag_survives_noise_gaps_and_offsets(rng: np.random.Generator) -> None:
+    k = np.arange(90)
+    est = _circle(k - 1.7) + rng.normal(0.0, 0.5, (90, 5, 3)) + [1.0, -2.0, 3.0]
+    recs = _stream(est)
+    for r in recs[20:30]:
+        r["digits"]["middle"]["status"] = "lost"
+    s = score(stream_from_records(recs), stream_from_records(_stream(_circle(k), truth=SEEN)))
+    assert s["lag_frames"] == pytest.approx(1.7, abs=0.1)
+
+
+def test_sequences_of_a_pooled_stream_are_scored_apart() -> None:
+    """Two recordings one after another (frames continue, time restarts): a still hand at
+    two places is two still stretches, not one jump; the second's lag is its own."""
+    from imageglove.evaluation import segments
+
+    still = np.tile(_circle(np.zeros(1)), (30, 1, 1))
+    moved = still + [40.0, 0.0, 0.0]
+    truth = _stream(still, truth=SEEN) + _stream(moved, start=30, truth=SEEN)
+    est = _stream(still + [[0.1, 0, 0]] * (-1) ** np.arange(30)[:, None, None]) + _stream(
+        moved, start=30)
+    s = score(stream_from_records(est), stream_from_records(truth))
+    assert s["jitter_mm_std"] == pytest.approx(0.05, rel=1e-3)  # (0.1 + 0) / 2
+    assert [(g.start, g.stop) for g in segments(np.arange(60), np.r_[np.arange(30),
+                                                                      np.arange(30)] / 30)
+            ] == [(0, 30), (30, 60)]
+    assert segments(np.array([3, 4, 6]), np.array([0.1, 0.2, 0.3])) == [slice(0, 2),
+                                                                        slice(2, 3)]
+
+
+def test_palm_availability_where_the_marker_is_partly_covered() -> None:
+    """Of four partly covered frames: one within 5 mm and 3°, one 6 mm off, one 4° off, one
+    lost; fully visible and mostly hidden frames do not count."""
+    true_T = np.eye(4)
+    true_T[:3, 3] = [0, 0, 450]
+    tips = np.tile(_circle(np.zeros(1)), (6, 1, 1))
+    visible = [0.7, 0.7, 0.7, 0.7, 1.0, 0.3]
+    truth = []
+    for i, v in enumerate(visible):
+        truth += _stream(tips[i:i + 1], T=true_T, start=i, truth={
+            "cap_visible_fraction": dict.fromkeys(NAMES, 1.0), "marker_visible_fraction": v})
+    offsets = [np.eye(4) for _ in range(6)]
+    offsets[0][:3, 3] = [3.0, 3.9, 0.0]  # 4.92 mm: available
+    offsets[1][:3, 3] = [6.0, 0.0, 0.0]
+    offsets[2][:3, :3] = cv2.Rodrigues(np.radians([4.0, 0, 0]))[0]
+    offsets[4][:3, 3] = [50.0, 0, 0]  # fully visible: not counted
+    est = []
+    for i in range(6):
+        palm = "lost" if i == 3 else ("predicted" if i == 0 else "measured")
+        est += _stream(tips[i:i + 1], T=None if i == 3 else true_T @ offsets[i], start=i,
+                       palm=palm)
+    est[3]["palm"]["T_camera_palm"] = None
+    s = score(stream_from_records(est), stream_from_records(truth))
+    assert s["partly_covered_frames"] == 4
+    assert s["palm_available_fraction_partly_covered"] == pytest.approx(0.25)
+    assert s["palm_translation_error_mm_partly_covered_median"] == pytest.approx(
+        np.hypot(3.0, 3.9), abs=1e-6)  # of 4.92, 6 and 0 mm
+    assert s["palm_rotation_error_deg_partly_covered_p95"] == pytest.approx(3.6, abs=1e-3)
+    # the measured-palm errors keep their definition: predicted frames are left out
+    # (measured: 6, 0, 50 and 0 mm)
+    assert s["palm_translation_error_mm_median"] == pytest.approx(3.0)
+
+
+def test_conditions_table_lists_every_condition_and_method() -> None:
+    from imageglove.evaluation import format_conditions_table
+
+    rows = {"baseline": {"thesis": {"fingertip_error_mm_median": 1.234, "lag_frames": None},
+                         "full": {"fingertip_error_mm_median": 0.5}},
+            "mocap:x": {"thesis": {}}}
+    text = format_conditions_table(rows)
+    lines = text.splitlines()
+    assert len(lines) == 2 + 3
+    assert lines[2].startswith("baseline") and "1.23" in lines[2] and "full" in lines[3]
+    assert lines[4].startswith("mocap:x") and lines[4].split()[-1] == "-"

@@ -359,11 +359,14 @@ def test_render_rejects_bad_input(clean_renderer: GloveRenderer, T: np.ndarray,
         clean_renderer.render(T, angles)
 
 
-@pytest.mark.parametrize("options", [dict(supersample=0), dict(marker_supersample=3,
-                                                                 supersample=2),
-                                     dict(noise_sigma=-1.0), dict(ambient=1.5)])
+@pytest.mark.parametrize("options", [
+    dict(supersample=0), dict(marker_supersample=3, supersample=2), dict(noise_sigma=-1.0),
+    dict(ambient=1.5), dict(color_temperature_k=1000.0), dict(color_temperature_k=float("nan")),
+    dict(white_balance_k=30000.0), dict(motion_blur_px=-1.0), dict(motion_blur_px=float("inf")),
+    dict(chroma_subsample="4:1:1"), dict(jpeg_quality=0), dict(jpeg_quality=101),
+    dict(jpeg_quality=50.5), dict(jpeg_quality=True)])
 def test_scene_options_are_validated(options: dict) -> None:
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError, match="SceneOptions: " + next(iter(options))):
         SceneOptions(**options)
 
 
@@ -373,6 +376,12 @@ def test_scene_options_are_validated(options: dict) -> None:
 @pytest.fixture(scope="module")
 def motions() -> dict[MotionName, Motion]:
     return {name: make_motion(name, GLOVE, rng=np.random.default_rng(11)) for name in MotionName}
+
+
+#: The motions that move at a hand's everyday pace (the sweep is fast on purpose).
+PACED = [m for m in MotionName if m is not MotionName.SWEEP]
+#: The motions that keep the marker clear (the curl covers part of it on purpose).
+CLEAR = [m for m in MotionName if m is not MotionName.CURL]
 
 
 @pytest.mark.parametrize("name", list(MotionName))
@@ -386,7 +395,7 @@ def test_motion_stays_inside_the_joint_limits(motions: dict[MotionName, Motion],
     np.testing.assert_allclose(motion.timestamps_s, np.arange(90) / 30.0)
 
 
-@pytest.mark.parametrize("name", list(MotionName))
+@pytest.mark.parametrize("name", PACED)
 def test_motion_is_smooth(motions: dict[MotionName, Motion], name: MotionName) -> None:
     """At 30 fps no joint moves more than 6° and the palm no more than 15 mm or 4° a frame."""
     motion = motions[name]
@@ -439,7 +448,7 @@ def test_free_motion_leaves_the_coupling_and_roams(motions: dict[MotionName, Mot
     assert 300.0 <= depth.min() and depth.max() <= 700.0 and np.ptp(depth) > 100.0
 
 
-@pytest.mark.parametrize("name", list(MotionName))
+@pytest.mark.parametrize("name", CLEAR)
 def test_marker_visible_in_most_frames(motions: dict[MotionName, Motion], name: MotionName) -> None:
     """Every motion keeps the marker front-facing, in view and at least 80 % unoccluded in
     nine frames out of ten (every third frame checked)."""
@@ -453,3 +462,219 @@ def test_marker_visible_in_most_frames(motions: dict[MotionName, Motion], name: 
 def test_make_motion_rejects_unknown_names() -> None:
     with pytest.raises(InputError, match="fist, scissors, open, free"):
         make_motion("wave", GLOVE, rng=np.random.default_rng(0))
+
+
+# --------------------------------------------------------------------------- bench motions
+
+
+def _tips_over(motion: Motion, glove=GLOVE) -> np.ndarray:
+    """(N, 5, 3) mm, camera frame: the motion's true tips."""
+    tips = np.stack([glove.hand.tips_palm(a) for a in motion.angles_rad])
+    T = motion.T_camera_palm
+    return np.einsum("nij,nkj->nki", T[:, :3, :3], tips) + T[:, None, :3, 3]
+
+
+def test_still_is_still(motions: dict[MotionName, Motion]) -> None:
+    motion = make_motion(MotionName.STILL, GLOVE, n_frames=60, rng=np.random.default_rng(4))
+    assert motion.timestamps_s[-1] == pytest.approx(59 / 30)
+    assert np.all(motion.T_camera_palm == motion.T_camera_palm[:1])
+    assert np.all(motion.angles_rad == motion.angles_rad[:1])
+    assert motion.T_camera_palm[0, 2, 3] == pytest.approx(450.0)
+
+
+@pytest.mark.parametrize("fps", [30.0, 60.0])
+def test_sweep_moves_every_tip_at_half_a_metre_per_second(fps: float) -> None:
+    from imageglove.synth.motions import SWEEP_RADIUS_MM, SWEEP_SPEED_MM_S
+
+    motion = make_motion(MotionName.SWEEP, GLOVE, n_frames=60, fps=fps,
+                         rng=np.random.default_rng(4))
+    T = motion.T_camera_palm
+    assert np.all(T[:, :3, :3] == T[:1, :3, :3])  # translation only
+    assert np.all(motion.angles_rad == motion.angles_rad[:1])  # fingers fixed
+    np.testing.assert_allclose(T[:, 2, 3], 450.0)  # in the plane facing the camera
+    step = np.linalg.norm(np.diff(_tips_over(motion), axis=0), axis=2)  # chords, mm
+    chord = 2 * SWEEP_RADIUS_MM * np.sin(SWEEP_SPEED_MM_S / SWEEP_RADIUS_MM / fps / 2)
+    np.testing.assert_allclose(step, chord, rtol=1e-9)
+    assert chord * fps == pytest.approx(500.0, rel=0.01)  # the arc's speed is exactly 500
+
+
+def test_sweep_and_still_stay_in_view() -> None:
+    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(
+        noise_sigma=0.0, clutter=False, supersample=1, marker_supersample=1),
+        rng=np.random.default_rng(2))
+    motion = make_motion(MotionName.SWEEP, GLOVE, n_frames=24, rng=np.random.default_rng(5))
+    for k in range(0, 24, 4):
+        truth = renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth
+        assert truth.marker_visible_fraction > 0.999
+        assert truth.cap_visible_fraction.min() > 0.95
+
+
+@pytest.mark.parametrize("handedness", ["right", "left"])
+def test_curl_hides_caps_behind_other_digits(handedness: str) -> None:
+    """At least a tenth of the fingers' caps are hidden (< 5 % visible) while the marker
+    stays at least half visible in every frame (every third frame checked)."""
+    from imageglove.glove import default_glove
+
+    glove = default_glove(handedness)
+    renderer = GloveRenderer(CAMERA, glove, options=SceneOptions(
+        noise_sigma=0.0, clutter=False, supersample=1, marker_supersample=1),
+        rng=np.random.default_rng(2))
+    motion = make_motion(MotionName.CURL, glove, rng=np.random.default_rng(11))
+    truths = [renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth
+              for k in range(0, len(motion), 3)]
+    caps = np.array([t.cap_visible_fraction for t in truths])
+    marker = np.array([t.marker_visible_fraction for t in truths])
+    assert np.mean(caps[:, 1:] < 0.05) > 0.1
+    assert marker.min() >= 0.5
+    assert np.mean(marker < 0.999) > 0.3  # and it covers part of the marker often
+
+
+def _marker_tilt_deg(motion: Motion) -> np.ndarray:
+    """Angle between the marker's normal and the line of sight to it, degrees."""
+    T = motion.T_camera_palm
+    to_camera = -T[:, :3, 3] / np.linalg.norm(T[:, :3, 3], axis=1, keepdims=True)
+    return np.degrees(np.arccos(np.einsum("ni,ni->n", T[:, :3, 2], to_camera)))
+
+
+def test_tilt_override() -> None:
+    fist = make_motion(MotionName.FIST, GLOVE, tilt_deg=60.0, rng=np.random.default_rng(3))
+    assert np.median(_marker_tilt_deg(fist)) == pytest.approx(60.0, abs=4.0)
+    free = make_motion(MotionName.FREE, GLOVE, tilt_deg=60.0, rng=np.random.default_rng(3))
+    default = make_motion(MotionName.FREE, GLOVE, rng=np.random.default_rng(3))
+    assert _marker_tilt_deg(free).max() > _marker_tilt_deg(default).max() + 15.0
+    still = make_motion(MotionName.STILL, GLOVE, tilt_deg=45.0, rng=np.random.default_rng(3))
+    assert np.all(still.T_camera_palm == still.T_camera_palm[:1])
+
+
+def test_distance_range_override() -> None:
+    free = make_motion(MotionName.FREE, GLOVE, distance_mm=800.0,
+                       distance_range_ratio=(0.95, 1.05), rng=np.random.default_rng(3))
+    depth = free.T_camera_palm[:, 2, 3]
+    assert 760.0 - 1e-9 <= depth.min() and depth.max() <= 840.0 + 1e-9 and np.ptp(depth) > 40
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    (dict(name=MotionName.STILL, distance_range_ratio=(0.9, 1.1)), "does not apply"),
+    (dict(name=MotionName.FIST, distance_range_ratio=(1.1, 0.9)), "0 < lo <= hi"),
+    (dict(name=MotionName.FIST, tilt_deg=95.0), "tilt_deg"),
+    (dict(name=MotionName.FIST, tilt_deg=float("nan")), "tilt_deg"),
+])
+def test_motion_options_are_validated(kwargs: dict, needle: str) -> None:
+    with pytest.raises(InputError, match=needle):
+        make_motion(glove=GLOVE, rng=np.random.default_rng(0), **kwargs)
+
+
+def test_recorded_motions_keep_their_names() -> None:
+    m = make_motion(MotionName.OPEN, GLOVE, n_frames=3, rng=np.random.default_rng(0))
+    rec = Motion(name="mocap:demo", timestamps_s=m.timestamps_s, T_camera_palm=m.T_camera_palm,
+                 angles_rad=m.angles_rad)
+    assert rec.name == "mocap:demo" and m.name is MotionName.OPEN
+    with pytest.raises(InputError, match="non-empty"):
+        Motion(name="", timestamps_s=m.timestamps_s, T_camera_palm=m.T_camera_palm,
+               angles_rad=m.angles_rad)
+
+
+# --------------------------------------------------------------------------- camera effects
+
+
+@pytest.fixture(scope="module")
+def open_hand() -> tuple[np.ndarray, np.ndarray]:
+    return _pose(450.0, offset_mm=(0.0, 40.0)), np.radians(OPEN_DEG)
+
+
+def _render(hand: tuple[np.ndarray, np.ndarray], **options) -> np.ndarray:
+    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(
+        noise_sigma=0.0, clutter=False, **options), rng=np.random.default_rng(1))
+    return renderer.render(*hand).image_bgr
+
+
+def test_chroma_subsampling_blurs_chroma_not_luma(open_hand) -> None:
+    sharp = _render(open_hand)
+    for mode, axes in (("4:2:0", (0, 1)), ("4:2:2", (1,))):
+        sub = _render(open_hand, chroma_subsample=mode)
+        y0, y1 = (cv2.cvtColor(i, cv2.COLOR_BGR2YCrCb).astype(float) for i in (sharp, sub))
+        # luma: only the colour round trip's rounding (and a few clipped saturated pixels)
+        assert np.percentile(np.abs(y1[..., 0] - y0[..., 0]), 99.9) <= 2.0
+        # chroma: the caps' edges bleed, and chroma detail goes along the halved axes
+        assert np.abs(y1[..., 1:] - y0[..., 1:]).max() > 20
+        kept = [np.abs(np.diff(y1[..., 1:], axis=axis)).sum()
+                / np.abs(np.diff(y0[..., 1:], axis=axis)).sum() for axis in (0, 1)]
+        for axis in axes:
+            assert kept[axis] < 0.7, (mode, axis, kept)
+        if mode == "4:2:2":  # rows keep their full chroma resolution
+            assert kept[0] > kept[1] + 0.1, kept
+
+
+def test_jpeg_quantises_more_at_lower_quality(open_hand) -> None:
+    sharp = _render(open_hand).astype(float)
+    errors = [np.abs(_render(open_hand, jpeg_quality=q).astype(float) - sharp).mean()
+              for q in (95, 60, 20)]
+    assert 0 < errors[0] < errors[1] < errors[2]
+    np.testing.assert_array_equal(_render(open_hand, jpeg_quality=60),
+                                  _render(open_hand, jpeg_quality=60))
+
+
+def test_color_temperature_casts_the_background(open_hand) -> None:
+    """The plain background's B/R ratio falls under a warm light, rises under a cool one, by
+    exactly the white-balance gains applied in linear light."""
+    from imageglove.synth.render import white_balance_gains
+
+    def linear(v: np.ndarray) -> np.ndarray:
+        v = v / 255.0
+        return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+    corner = (slice(0, 40), slice(0, 40))  # no hand there
+    neutral = _render(open_hand)[corner].astype(float)
+    ratios = {}
+    for kelvin in (3000.0, 6500.0):
+        cast = _render(open_hand, color_temperature_k=kelvin)[corner].astype(float)
+        ratios[kelvin] = (linear(cast[..., 0]) / linear(cast[..., 2])).mean() / (
+            linear(neutral[..., 0]) / linear(neutral[..., 2])).mean()
+        g = white_balance_gains(kelvin, 5500.0)
+        assert ratios[kelvin] == pytest.approx(g[2] / g[0], rel=0.03)
+    assert ratios[3000.0] < 0.3 and 1.1 < ratios[6500.0] < 1.5
+    np.testing.assert_array_equal(_render(open_hand, color_temperature_k=4000.0,
+                                          white_balance_k=4000.0), _render(open_hand))
+
+
+def test_white_balance_gains_keep_white_luminance() -> None:
+    from imageglove.synth.render import planck_xy, white_balance_gains
+
+    assert planck_xy(6504.0) == pytest.approx((0.3135, 0.3237), abs=2e-3)  # near D65
+    for kelvin in (2000.0, 3000.0, 6500.0, 10000.0):
+        g = white_balance_gains(kelvin, 5500.0)
+        assert float(np.array([0.2126, 0.7152, 0.0722]) @ g) == pytest.approx(1.0)
+    np.testing.assert_allclose(white_balance_gains(5500.0, 5500.0), 1.0)
+
+
+@pytest.mark.parametrize("motion_px", [(6.0, 0.0), (-2.0, -3.0)])
+def test_motion_blur_matches_an_exposure_of_the_moving_hand(open_hand, motion_px) -> None:
+    """An 8 px line along the motion (whatever its speed) is what a camera integrating the
+    hand over 8 px of travel in front of the static background sees: the oracle averages
+    17 sharp frames of the hand shifted along the line (translated parallel to the image at
+    the palm's depth). The background stays exactly sharp."""
+    options = dict(noise_sigma=0.0, clutter=True)
+    plain = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(**options),
+                          rng=np.random.default_rng(1))
+    T, angles = open_hand
+    sharp = plain.render(T, angles).image_bgr.astype(float)
+    d = np.asarray(motion_px) / np.hypot(*motion_px)
+    exposure = np.zeros_like(sharp)
+    for s_px in np.linspace(-4.0, 4.0, 17):
+        T_s = T.copy()
+        T_s[:2, 3] += s_px * d * T[2, 3] / CAMERA.fx
+        exposure += plain.render(T_s, angles).image_bgr / 17.0
+    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(motion_blur_px=8.0, **options),
+                             rng=np.random.default_rng(1))
+    blurred = renderer.render(T, angles, motion_px=motion_px).image_bgr.astype(float)
+    moved = np.any(np.abs(exposure - sharp) > 1.0, axis=2)
+    assert np.abs(blurred - exposure)[moved].mean() < 0.25 * np.abs(sharp - exposure)[moved].mean()
+    away = T.copy()
+    away[0, 3] += 5000.0  # out of view: the background alone
+    hand = np.any(plain.render(away, angles).image_bgr != sharp, axis=2).astype(np.uint8)
+    far = ~cv2.dilate(hand, np.ones((11, 11), np.uint8)).astype(bool)  # > 5 px from it
+    np.testing.assert_array_equal(blurred[far], sharp[far])
+    still = renderer.render(T, angles, motion_px=(0.0, 0.0)).image_bgr
+    np.testing.assert_array_equal(still, sharp.astype(np.uint8))  # no motion, no blur
+    with pytest.raises(InputError, match="motion_px"):
+        renderer.render(T, angles)

@@ -128,9 +128,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("truth", type=Path)
     s.add_argument("--json", action="store_true")
 
-    b = sub.add_parser("bench", help="accuracy and speed on the synthetic benchmark")
+    b = sub.add_parser("bench", help="accuracy and speed on the synthetic benchmark "
+                       "(docs/benchmark.md)")
     b.add_argument("--json", action="store_true", help="print one JSON object")
-    b.add_argument("--frames", type=_positive_int, default=90, help="frames per experiment")
+    size = b.add_mutually_exclusive_group()
+    size.add_argument("--frames", type=_positive_int, default=None,
+                      help=f"frames per experiment and per condition motion (default "
+                      f"{BENCH_FRAMES}; still and sweep last 2 s at most)")
+    size.add_argument("--quick", action="store_true",
+                      help=f"{BENCH_QUICK_FRAMES} frames per experiment and condition motion "
+                      f"(about half the default time)")
+    b.add_argument("--conditions", nargs="*", metavar="NAME",
+                   help="conditions to run (default: all; none after the flag: none): "
+                   "baseline, dim_0.6, bright_1.4, warm_3000k, cool_6500k, motion_blur_8px, "
+                   "jpeg_q60, chroma_420, h264_style, occluded, distance_300, distance_500, "
+                   "distance_800, tilt_60, hand_small, hand_large, still, sweep, mocap "
+                   "(every recorded motion) or mocap:NAME")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--method", action="append", choices=_method_choices(),
                    help="method(s) to run (default: all)")
@@ -263,20 +276,47 @@ def cmd_score(a: argparse.Namespace) -> int:
     return 0
 
 
+#: Frames per experiment and per condition motion of ``imageglove bench`` and ``--quick``.
+BENCH_FRAMES = 90
+BENCH_QUICK_FRAMES = 30
+
+
 def cmd_bench(a: argparse.Namespace) -> int:
-    from imageglove.bench import EXPERIMENTS, BenchConfig, run_bench, summary_columns
-    from imageglove.evaluation import format_table
+    from imageglove.bench import BenchConfig, condition_rows, run_bench, summary_columns
+    from imageglove.evaluation import format_conditions_table, format_table
     from imageglove.pipeline import Method
 
     methods = tuple(Method(m) for m in (a.method or _method_choices()))
-    cfg = BenchConfig(frames_per_experiment=a.frames, seed=a.seed, methods=methods)
-    prog = None if a.json else Progress(a.frames * len(EXPERIMENTS), "render")
-    report = run_bench(cfg, progress=prog)
+    frames = a.frames or (BENCH_QUICK_FRAMES if a.quick else BENCH_FRAMES)
+    if frames < 2:
+        raise InputError(f"--frames must be at least 2, got {frames}")
+    cfg = BenchConfig(frames_per_experiment=frames, frames_per_condition=frames, seed=a.seed,
+                      methods=methods,
+                      conditions=None if a.conditions is None else tuple(a.conditions))
+    bar: list[Progress] = []
+
+    def progress(done: int, total: int) -> None:
+        if not bar:
+            bar.append(Progress(total, "bench (render + track)"))
+        bar[0]()
+
+    t0 = time.perf_counter()
+    report = run_bench(cfg, progress=None if a.json else progress)
+    report["config"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
     if a.json:
         print(json.dumps(report, indent=2))
     else:
         names = [m.value for m in methods]
         print(format_table(summary_columns(report, names)))
+        rows = condition_rows(report, names)
+        if rows:
+            print()
+            print("conditions (docs/benchmark.md): tip = 4 fingertips, mm; jnt = all 20 "
+                  "joints, deg; tracked = tracked fraction;\n  hid flag = hidden caps not "
+                  "reported tracked; palm part = palm within 5 mm/3 deg, marker partly "
+                  "covered; jitter: mm; lag: frames")
+            print(format_conditions_table(rows))
+        print(f"\nbench: {report['config']['wall_time_s']:.0f} s wall time")
     return 0
 
 

@@ -1,5 +1,5 @@
 """Scripted hand motions: the thesis's four experiments (§5) with exact joint angles and
-palm poses.
+palm poses, and three more the benchmark's conditions need.
 
 - ``fist`` (グー): open → fist → open. Each finger follows its coupling
   (``DigitModel.coupled_angles``: PIP drives MCP and DIP), the little finger a little ahead
@@ -20,28 +20,54 @@ The palm faces the camera (the marker toward it) with natural tilts, and the mar
 in view of a camera with the default field of view (56° horizontally) or wider. For the fist
 and the scissors the hand is tilted back (fingertips away from the camera) so that the
 camera looks from the wrist side, under the curled fingers, at the marker low on the palm.
+
+The benchmark's motions:
+
+- ``curl``: caps hidden by other fingers. The fingers curl into a fist in a wave (MCP 70°,
+  PIP 100°, DIP 70° at full curl, off the coupling), the thumb wraps over them and slides
+  along them, and the hand turns its little-finger side away from the camera by 15–40°
+  (tilted back 10–20°; ``rng`` moves the keyframes by a few degrees), so that the curled
+  fingertips disappear behind the thumb, the knuckles and each other (about a fifth of
+  the fingers' caps are less than 5 % visible); the thumb and the curled fingers also
+  cover part of the marker (about 60 % of the frames leave it 50–99.9 % visible).
+- ``still``: a relaxed hand held perfectly still (palm and fingers fixed; the pose itself is
+  drawn from ``rng``): whatever moves in its estimate is noise.
+- ``sweep``: the same still hand translated, not turned, at a constant 0.5 m/s
+  (``SWEEP_SPEED_MM_S``) round a circle of 60 mm radius in the plane facing the camera, so
+  every tip moves at exactly that speed; its estimate's lag is measurable.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
 
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
-from imageglove.hand import DigitModel
+from imageglove.hand import DigitModel, handedness_sign
 
 
 class MotionName(str, Enum):
-    """The thesis's four experiments (§5)."""
+    """The scripted motions: the thesis's four experiments (§5), then the benchmark's."""
 
     FIST = "fist"
     SCISSORS = "scissors"
     OPEN = "open"
     FREE = "free"
+    CURL = "curl"
+    STILL = "still"
+    SWEEP = "sweep"
+
+
+#: The thesis's four experiments, in the order the bench reports them.
+THESIS_EXPERIMENTS: tuple[MotionName, ...] = (MotionName.FIST, MotionName.SCISSORS,
+                                              MotionName.OPEN, MotionName.FREE)
+#: The sweep's tip speed (mm/s) and the radius of its circle (mm).
+SWEEP_SPEED_MM_S = 500.0
+SWEEP_RADIUS_MM = 60.0
 
 
 @dataclass(frozen=True)
@@ -50,14 +76,15 @@ class Motion:
 
     Parameters
     ----------
-    name : which experiment
+    name : a ``MotionName`` for the scripted motions, or any other non-empty name (a
+        recorded motion)
     timestamps_s : (N,) float64, seconds, from 0, increasing
     T_camera_palm : (N, 4, 4) float64, mm; the palm (marker) frame in the camera frame
     angles_rad : (N, 5, 4) float64, radians; anatomical, ``DIGITS`` × chain order, inside
         the glove's joint limits
     """
 
-    name: MotionName
+    name: MotionName | str
     timestamps_s: np.ndarray
     T_camera_palm: np.ndarray
     angles_rad: np.ndarray
@@ -74,7 +101,10 @@ class Motion:
             raise InputError("Motion: timestamps_s must increase")
         for value in (t, T, a):
             value.setflags(write=False)
-        object.__setattr__(self, "name", MotionName(self.name))
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError(f"Motion: name must be a non-empty string, got {self.name!r}")
+        if self.name in _MOTION_VALUES:
+            object.__setattr__(self, "name", MotionName(self.name))
         object.__setattr__(self, "timestamps_s", t)
         object.__setattr__(self, "T_camera_palm", T)
         object.__setattr__(self, "angles_rad", a)
@@ -83,19 +113,46 @@ class Motion:
         return len(self.timestamps_s)
 
 
+_MOTION_VALUES = frozenset(m.value for m in MotionName)
+
+
+@dataclass(frozen=True)
+class _Options:
+    """What ``make_motion`` passes every script: the tilt override (degrees, None for the
+    script's own) and the depth range as multiples of the distance (None likewise)."""
+
+    tilt_deg: float | None
+    distance_range_ratio: tuple[float, float] | None
+
+
 def make_motion(name: MotionName | str, glove: GloveProfile, *, n_frames: int = 90,
                 fps: float = 30.0, distance_mm: float = 450.0,
+                tilt_deg: float | None = None,
+                distance_range_ratio: tuple[float, float] | None = None,
                 rng: np.random.Generator) -> Motion:
-    """Script one of the four experiments for a glove.
+    """Script one motion for a glove.
 
     Parameters
     ----------
-    name : ``MotionName`` or its value (``"fist"``, ``"scissors"``, ``"open"``, ``"free"``)
+    name : ``MotionName`` or its value (``"fist"``, ``"scissors"``, ``"open"``, ``"free"``,
+        ``"curl"``, ``"still"``, ``"sweep"``)
     glove : the glove whose joint limits and couplings the motion follows
     n_frames : number of frames (>= 2); the scripted gestures span them all
     fps : frame rate, Hz
     distance_mm : distance of the marker from the camera (the centre of the free motion's
         range)
+    tilt_deg : float in [0, 80], degrees, or None
+        The palm's tilt away from the camera (fingertips away; the angle between the
+        marker's normal and the optical axis before the other turns). ``fist``,
+        ``scissors`` and ``open`` hold it (with their sway) instead of 35°, 35° and 8°;
+        ``free`` ranges from 5° (or less, if ``tilt_deg`` is less) up to it instead of up
+        to 35°; ``curl`` shifts its tilt profile so that its largest tilt is ``tilt_deg``
+        instead of 20°; ``still`` and ``sweep`` hold it exactly instead of 20°. None: the
+        script's own.
+    distance_range_ratio : (lo, hi) with 0 < lo <= hi, or None
+        The range the marker's depth covers, as multiples of ``distance_mm``: ``free``
+        instead of (2/3, 14/9), the other swaying scripts instead of (0.97, 1.03). ``still``
+        and ``sweep`` hold the depth at ``distance_mm`` and refuse it.
     rng : source of the motion's natural variation; the same seed gives the same motion
 
     Returns
@@ -105,7 +162,8 @@ def make_motion(name: MotionName | str, glove: GloveProfile, *, n_frames: int = 
     Raises
     ------
     InputError
-        An unknown name or a non-positive frame count, rate or distance.
+        An unknown name, a non-positive frame count, rate or distance, or an option out of
+        range or not applicable to the motion.
     """
     try:
         motion = MotionName(name)
@@ -118,8 +176,20 @@ def make_motion(name: MotionName | str, glove: GloveProfile, *, n_frames: int = 
         raise InputError(f"fps must be positive, got {fps}")
     if not (distance_mm > 0 and np.isfinite(distance_mm)):
         raise InputError(f"distance_mm must be positive, got {distance_mm}")
+    if tilt_deg is not None and not (np.isfinite(tilt_deg) and 0.0 <= tilt_deg <= 80.0):
+        raise InputError(f"tilt_deg must be in [0, 80] degrees or None, got {tilt_deg}")
+    if distance_range_ratio is not None:
+        lo, hi = (float(v) for v in distance_range_ratio)
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi):
+            raise InputError(f"distance_range_ratio must be (lo, hi) with 0 < lo <= hi, "
+                             f"got {distance_range_ratio}")
+        if motion in (MotionName.STILL, MotionName.SWEEP):
+            raise InputError(f"the {motion.value} motion holds the hand at distance_mm; "
+                             f"distance_range_ratio does not apply to it")
+        distance_range_ratio = (lo, hi)
     t = np.arange(int(n_frames)) / float(fps)
-    angles, poses = _SCRIPTS[motion](glove, t, float(distance_mm), rng)
+    opts = _Options(None if tilt_deg is None else float(tilt_deg), distance_range_ratio)
+    angles, poses = _SCRIPTS[motion](glove, t, float(distance_mm), rng, opts)
     limits = glove.hand.limits_rad()
     return Motion(name=motion, timestamps_s=t, T_camera_palm=poses,
                   angles_rad=np.clip(angles, limits[..., 0], limits[..., 1]))
@@ -223,13 +293,20 @@ def _curl(digit: DigitModel, amount: np.ndarray, pip_max_rad: float,
     return digit.coupled_angles(np.clip(amount, 0.0, 1.0) * pip_max_rad, abduction_rad)
 
 
+#: The depth range of the swaying scripts, as multiples of the distance.
+_SWAY_DEPTH_RATIO = (0.97, 1.03)
+
+
 def _tilted_path(t: np.ndarray, distance_mm: float, rng: np.random.Generator, *,
-                 back_deg: float, sway_deg: float) -> _PalmPath:
-    """A palm held in front of the camera at ``back_deg`` of tilt with gentle sway."""
+                 back_deg: float | np.ndarray, sway_deg: float,
+                 depth_ratio: tuple[float, float] | None = None) -> _PalmPath:
+    """A palm held in front of the camera at ``back_deg`` of tilt with gentle sway, its
+    depth inside ``depth_ratio × distance_mm`` (default ±3 %)."""
     n = len(t)
+    lo, hi = depth_ratio or _SWAY_DEPTH_RATIO
     sway = _smooth_noise(rng, t, (6,), f_lo=0.1, f_hi=0.35)
     return _PalmPath(
-        depth_mm=distance_mm * (1.0 + 0.03 * sway[:, 0]),
+        depth_mm=distance_mm * _in_range(sway[:, 0], lo, hi),
         aim_rad=np.radians(np.column_stack([2.0 * sway[:, 1], -3.0 + 1.5 * sway[:, 2]])),
         back_rad=np.radians(np.full(n, back_deg) + 0.3 * sway_deg * sway[:, 3]),
         yaw_rad=np.radians(sway_deg * sway[:, 4]),
@@ -240,8 +317,8 @@ def _tilted_path(t: np.ndarray, distance_mm: float, rng: np.random.Generator, *,
 # --------------------------------------------------------------------------- the four scripts
 
 
-def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
-          ) -> tuple[np.ndarray, np.ndarray]:
+def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
+          opts: _Options) -> tuple[np.ndarray, np.ndarray]:
     """Open → fist → open, fingers on their couplings, little finger leading."""
     n = len(t)
     u = t / t[-1]
@@ -255,12 +332,13 @@ def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
         else:
             pip_max = np.radians(rng.uniform(80.0, 88.0))
             a[:, i] = _curl(digit, s, pip_max, a[:, i, 0] * (1.0 - s))
-    path = _tilted_path(t, distance_mm, rng, back_deg=35.0, sway_deg=5.0)
+    path = _tilted_path(t, distance_mm, rng, back_deg=_or(opts.tilt_deg, 35.0), sway_deg=5.0,
+                        depth_ratio=opts.distance_range_ratio)
     return a, path.poses(glove)
 
 
 def _scissors(glove: GloveProfile, t: np.ndarray, distance_mm: float,
-              rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+              rng: np.random.Generator, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
     """Index and middle stay extended; ring and little curl; the thumb folds over them."""
     n = len(t)
     u = t / t[-1]
@@ -273,12 +351,13 @@ def _scissors(glove: GloveProfile, t: np.ndarray, distance_mm: float,
                         a[:, i, 0] * (1.0 - s))
     thumb_folded = np.radians([0.0, 30.0, 30.0, 70.0])  # its tip on the ring's middle link
     a[:, 0] = a[:, 0] * (1.0 - s[:, None]) + thumb_folded * s[:, None]
-    path = _tilted_path(t, distance_mm, rng, back_deg=35.0, sway_deg=5.0)
+    path = _tilted_path(t, distance_mm, rng, back_deg=_or(opts.tilt_deg, 35.0), sway_deg=5.0,
+                        depth_ratio=opts.distance_range_ratio)
     return a, path.poses(glove)
 
 
-def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
-          ) -> tuple[np.ndarray, np.ndarray]:
+def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
+          opts: _Options) -> tuple[np.ndarray, np.ndarray]:
     """A flat hand, fingers breathing a few degrees, the palm swaying gently."""
     n = len(t)
     a = _open_angles(glove, n)
@@ -287,7 +366,8 @@ def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
         pip = np.radians(_in_range(wobble[:, i, 0], 2.0, 10.0))
         a[:, i] = digit.coupled_angles(pip, a[:, i, 0])
     a[:, 0] += np.radians(5.0) * wobble[:, 0, :1] * np.array([1.0, 0.6, 0.6, 0.6])
-    path = _tilted_path(t, distance_mm, rng, back_deg=8.0, sway_deg=8.0)
+    path = _tilted_path(t, distance_mm, rng, back_deg=_or(opts.tilt_deg, 8.0), sway_deg=8.0,
+                        depth_ratio=opts.distance_range_ratio)
     return a, path.poses(glove)
 
 
@@ -298,8 +378,8 @@ _FREE_ABDUCTION_DEG = {"index": (-4.0, 18.0), "middle": (-8.0, 8.0), "ring": (-1
 _FREE_THUMB_DEG = ((15.0, 55.0), (0.0, 35.0), (0.0, 45.0), (0.0, 60.0))
 
 
-def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
-          ) -> tuple[np.ndarray, np.ndarray]:
+def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
+          opts: _Options) -> tuple[np.ndarray, np.ndarray]:
     """All 20 joints moving on their own; the palm translating and turning."""
     n = len(t)
     joints = _smooth_noise(rng, t, (5, 4), f_lo=0.1, f_hi=0.35)
@@ -321,21 +401,129 @@ def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
         abduction *= 1.0 - 0.6 * mcp / digit.limits_rad[1, 1]
         a[:, i] = np.column_stack([abduction, mcp, pip, dip])
     palm = _smooth_noise(rng, t, (6,), f_lo=0.08, f_hi=0.25)
+    near, far = opts.distance_range_ratio or (2.0 / 3.0, 14.0 / 9.0)
+    tilt_hi = _or(opts.tilt_deg, 35.0)
     path = _PalmPath(
-        depth_mm=distance_mm * np.exp(_in_range(palm[:, 0], np.log(2.0 / 3.0),
-                                                np.log(14.0 / 9.0))),
+        depth_mm=distance_mm * np.exp(_in_range(palm[:, 0], np.log(near), np.log(far))),
         aim_rad=np.radians(np.column_stack([9.0 * palm[:, 1], -3.0 + 5.0 * palm[:, 2]])),
-        back_rad=np.radians(_in_range(palm[:, 3], 5.0, 35.0)),
+        back_rad=np.radians(_in_range(palm[:, 3], min(5.0, tilt_hi), tilt_hi)),
         yaw_rad=np.radians(28.0 * palm[:, 4]),
         roll_rad=np.radians(25.0 * palm[:, 5]),
     )
     return a, path.poses(glove)
 
 
-_SCRIPTS: dict[MotionName, Callable[[GloveProfile, np.ndarray, float, np.random.Generator],
-                                    tuple[np.ndarray, np.ndarray]]] = {
+# --------------------------------------------------------------------------- the bench's
+
+
+def _keyed(u: np.ndarray, values: np.ndarray | list, knots: np.ndarray | None = None
+           ) -> np.ndarray:
+    """Keyframes ``values`` (K, ...) at normalised times ``knots`` (K,) (default: evenly
+    spaced over [0, 1]) joined by half cosines: smooth, zero velocity at every key."""
+    v = np.asarray(values, dtype=np.float64)
+    k_t = np.linspace(0.0, 1.0, len(v)) if knots is None else np.asarray(knots, np.float64)
+    k = np.clip(np.searchsorted(k_t, u, side="right") - 1, 0, len(k_t) - 2)
+    e = _ease((u - k_t[k]) / (k_t[k + 1] - k_t[k]))
+    e = e.reshape(e.shape + (1,) * (v.ndim - 1))
+    return v[k] + (v[k + 1] - v[k]) * e
+
+
+#: The curl's keyframes (normalised times; finger curl 0–1; thumb degrees in chain order;
+#: the turn of the hand, degrees, little-finger side away; its tilt, degrees).
+_CURL_KNOTS = np.array([0.0, 0.3, 0.45, 0.6, 0.75, 0.88, 1.0])
+_CURL_FINGERS = np.array([0.0, 0.9, 1.0, 0.9, 1.0, 0.9, 0.6])
+_CURL_THUMB_DEG = np.array([[35.0, 10.0, 8.0, 8.0], [25.0, 15.0, 35.0, 45.0],
+                            [20.0, 20.0, 60.0, 80.0], [0.0, 40.0, 60.0, 80.0],
+                            [20.0, 40.0, 60.0, 40.0], [20.0, 20.0, 60.0, 80.0],
+                            [25.0, 15.0, 40.0, 50.0]])
+_CURL_TURN_DEG = np.array([15.0, 35.0, 40.0, 30.0, 20.0, 35.0, 25.0])
+_CURL_TILT_DEG = np.array([20.0, 20.0, 20.0, 12.0, 20.0, 10.0, 15.0])
+#: A curled finger at full curl (degrees, chain order): a fist, tighter at the MCP than the
+#: coupling would put it.
+_CURLED_DEG = np.array([0.0, 70.0, 100.0, 70.0])
+
+
+def _curl_motion(glove: GloveProfile, t: np.ndarray, distance_mm: float,
+                 rng: np.random.Generator, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+    """Fingers curl in a wave (little first), the thumb wraps over them and slides along
+    them, the hand turns: caps hidden by other digits (module docstring)."""
+    n = len(t)
+    u = t / t[-1]
+    a = np.zeros((n, 5, 4))
+    leads = 0.03 * np.arange(4)[::-1] + rng.uniform(0.0, 0.01, 4)
+    for i, lead in zip(range(1, 5), leads, strict=True):
+        curl = _keyed(np.clip(u - lead, 0.0, 1.0), _CURL_FINGERS, _CURL_KNOTS)
+        a[:, i] = curl[:, None] * np.radians(_CURLED_DEG)
+    thumb = _CURL_THUMB_DEG + rng.uniform(-4.0, 4.0, _CURL_THUMB_DEG.shape)
+    a[:, 0] = np.radians(_keyed(u, thumb, _CURL_KNOTS))
+    tilt = _CURL_TILT_DEG + rng.uniform(-3.0, 3.0, len(_CURL_KNOTS))
+    if opts.tilt_deg is not None:
+        tilt = tilt - tilt.max() + opts.tilt_deg
+    turn = _CURL_TURN_DEG + rng.uniform(-4.0, 4.0, len(_CURL_KNOTS))
+    path = _tilted_path(t, distance_mm, rng, back_deg=_keyed(u, tilt, _CURL_KNOTS),
+                        sway_deg=3.0, depth_ratio=opts.distance_range_ratio)
+    # Turning the little-finger side away is a negative yaw for a right hand (the palm's x
+    # points to the thumb) and a positive one for a left hand.
+    side = handedness_sign(glove.handedness)
+    path = replace(path, yaw_rad=path.yaw_rad + side * np.radians(_keyed(u, turn, _CURL_KNOTS)))
+    return a, path.poses(glove)
+
+
+def _still_hand(glove: GloveProfile, rng: np.random.Generator, opts: _Options
+                ) -> tuple[np.ndarray, tuple[float, float, float, float, float]]:
+    """One relaxed hand pose (5, 4) rad and its palm's (aim u, aim v, tilt, turn, roll),
+    degrees, drawn from ``rng``."""
+    a = np.zeros((5, 4))
+    for i, digit in enumerate(glove.hand.digits[1:], start=1):
+        a[i] = digit.coupled_angles(np.radians([rng.uniform(10.0, 25.0)]))[0]
+    a[0] = np.radians([35.0, 10.0, 8.0, 8.0]) + np.radians(rng.uniform(-3.0, 3.0, 4))
+    tilt = _or(opts.tilt_deg, 20.0 + rng.uniform(-3.0, 3.0))
+    palm = (rng.uniform(-2.0, 2.0), -3.0 + rng.uniform(-1.5, 1.5), tilt,
+            rng.uniform(-8.0, 8.0), rng.uniform(-8.0, 8.0))
+    return a, palm
+
+
+def _held(n: int, distance_mm: float, palm: tuple[float, float, float, float, float]
+          ) -> _PalmPath:
+    aim_u, aim_v, tilt, turn, roll = palm
+    return _PalmPath(depth_mm=np.full(n, distance_mm),
+                     aim_rad=np.radians(np.tile([aim_u, aim_v], (n, 1))),
+                     back_rad=np.radians(np.full(n, tilt)), yaw_rad=np.radians(np.full(n, turn)),
+                     roll_rad=np.radians(np.full(n, roll)))
+
+
+def _still(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
+           opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+    """Palm and fingers fixed for the whole motion."""
+    a, palm = _still_hand(glove, rng, opts)
+    n = len(t)
+    return np.tile(a, (n, 1, 1)), _held(n, distance_mm, palm).poses(glove)
+
+
+def _sweep(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
+           opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+    """The still hand translated round a circle facing the camera at SWEEP_SPEED_MM_S."""
+    a, palm = _still_hand(glove, rng, opts)
+    n = len(t)
+    T = _held(n, distance_mm, palm).poses(glove)
+    phase = rng.uniform(0.0, 2.0 * np.pi) + t * (SWEEP_SPEED_MM_S / SWEEP_RADIUS_MM)
+    # The circle's centre is the held pose: it starts a radius away from it.
+    T[:, 0, 3] += SWEEP_RADIUS_MM * np.cos(phase)
+    T[:, 1, 3] += SWEEP_RADIUS_MM * np.sin(phase)
+    return np.tile(a, (n, 1, 1)), T
+
+
+def _or(value: float | None, default: float) -> float:
+    return default if value is None else value
+
+
+_SCRIPTS: dict[MotionName, Callable[[GloveProfile, np.ndarray, float, np.random.Generator,
+                                     _Options], tuple[np.ndarray, np.ndarray]]] = {
     MotionName.FIST: _fist,
     MotionName.SCISSORS: _scissors,
     MotionName.OPEN: _open,
     MotionName.FREE: _free,
+    MotionName.CURL: _curl_motion,
+    MotionName.STILL: _still,
+    MotionName.SWEEP: _sweep,
 }

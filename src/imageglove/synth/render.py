@@ -27,13 +27,20 @@ pixel centres; the print itself comes from a prefiltered texture pyramid, so the
 edges move continuously with the pose (OpenCV corner refinement sees them where
 ``camera.project`` puts them). Shading is Lambertian (one distant light plus ambient) on
 sRGB values; the background is a cached textured clutter; the sensor adds Gaussian noise.
+
+Then the camera's degradations, each a ``SceneOptions`` field, in the order a camera applies
+them: a colour cast (light of one colour temperature under a white balance set for
+another), motion blur of the hand along its image motion, defocus blur, sensor noise, and
+the encoder's chroma subsampling and JPEG quantisation.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from statistics import NormalDist
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -70,6 +77,14 @@ FOREARM_LENGTH_RATIO = 0.8
 _NEAR_MM = 1.0
 
 
+#: Chroma resolutions an encoder may keep: full (4:4:4), half horizontally (4:2:2), half
+#: both ways (4:2:0, what JPEG files, H.264 and most webcam streams use).
+ChromaSubsampling = Literal["4:4:4", "4:2:2", "4:2:0"]
+CHROMA_SUBSAMPLING: tuple[str, ...] = ("4:4:4", "4:2:2", "4:2:0")
+#: Colour temperatures (K) that the Planckian-locus approximation covers.
+COLOR_TEMPERATURE_RANGE_K = (1667.0, 25000.0)
+
+
 @dataclass(frozen=True, kw_only=True)
 class SceneOptions:
     """How a scene is lit, sampled and degraded.
@@ -83,6 +98,16 @@ class SceneOptions:
         blur); 0 disables it.
     brightness : float
         Exposure gain applied to every surface and the background.
+    color_temperature_k, white_balance_k : float, kelvin, 1667–25000
+        The light's colour temperature and the one the camera's white balance is set for.
+        When they differ every pixel gets the cast of a black body at ``color_temperature_k``
+        seen through a white balance for ``white_balance_k`` (per-channel gains in linear
+        light, von Kries, normalised to keep the luminance of white): below the white
+        balance warm (orange), above it cool (blue). Equal (the default): no cast.
+    motion_blur_px : float, pixels
+        Length of a line kernel that smears the hand (not the static background) along its
+        image motion, which ``GloveRenderer.render`` takes as ``motion_px``; 0 disables it.
+        A fixed length, the look of a slow shutter, not a physical exposure.
     clutter : bool
         Draw random textured shapes on the background; otherwise a plain gradient.
     cap_colored_clutter : float in [0, 1]
@@ -102,11 +127,22 @@ class SceneOptions:
         behind the camera.
     ambient : float in [0, 1]
         Shade of a surface facing away from the light; a surface facing it gets 1.
+    chroma_subsample : ``"4:4:4"``, ``"4:2:2"`` or ``"4:2:0"``
+        Chroma resolution of the encoded frame, applied after the noise: the frame goes to
+        YCrCb (BT.601, OpenCV's), Cr and Cb are averaged over 2×1 (4:2:2) or 2×2 (4:2:0)
+        pixel blocks and scaled back up bilinearly as a decoder does; luma is untouched.
+    jpeg_quality : int in [1, 100] or None
+        JPEG-encode and decode the frame (libjpeg, baseline, this quality) after the chroma
+        subsampling; the JPEG itself keeps full chroma (4:4:4), so its only effect is the
+        quantisation of 8×8 DCT blocks. None (the default): no compression.
     """
 
     noise_sigma: float = 2.0
     blur_px: float = 0.0
     brightness: float = 1.0
+    color_temperature_k: float = 5500.0
+    white_balance_k: float = 5500.0
+    motion_blur_px: float = 0.0
     clutter: bool = True
     cap_colored_clutter: float = 0.01
     forearm: bool = True
@@ -114,15 +150,28 @@ class SceneOptions:
     marker_supersample: int = 4
     light_camera: tuple[float, float, float] = (-0.35, -0.55, -0.75)
     ambient: float = 0.4
+    chroma_subsample: ChromaSubsampling = "4:4:4"
+    jpeg_quality: int | None = None
 
     def __post_init__(self) -> None:
         def require(ok: bool, message: str) -> None:
             if not ok:
                 raise InputError(f"SceneOptions: {message}")
 
+        def finite(value: object) -> bool:
+            return isinstance(value, (int, float)) and not isinstance(value, bool) \
+                and math.isfinite(value)
+
         require(self.noise_sigma >= 0, f"noise_sigma must be >= 0, got {self.noise_sigma}")
         require(self.blur_px >= 0, f"blur_px must be >= 0, got {self.blur_px}")
         require(self.brightness > 0, f"brightness must be > 0, got {self.brightness}")
+        lo, hi = COLOR_TEMPERATURE_RANGE_K
+        for name in ("color_temperature_k", "white_balance_k"):
+            value = getattr(self, name)
+            require(finite(value) and lo <= value <= hi,
+                    f"{name} must be a number of kelvin in [{lo:g}, {hi:g}], got {value!r}")
+        require(finite(self.motion_blur_px) and 0 <= self.motion_blur_px <= 100,
+                f"motion_blur_px must be in [0, 100] pixels, got {self.motion_blur_px!r}")
         require(0 <= self.cap_colored_clutter <= 1,
                 f"cap_colored_clutter must be in [0, 1], got {self.cap_colored_clutter}")
         require(isinstance(self.supersample, int) and self.supersample >= 1,
@@ -135,6 +184,14 @@ class SceneOptions:
         require(0 <= self.ambient <= 1, f"ambient must be in [0, 1], got {self.ambient}")
         require(np.shape(self.light_camera) == (3,) and bool(np.any(self.light_camera)),
                 f"light_camera must be a non-zero 3-vector, got {self.light_camera!r}")
+        require(self.chroma_subsample in CHROMA_SUBSAMPLING,
+                f"chroma_subsample must be one of {', '.join(CHROMA_SUBSAMPLING)}, "
+                f"got {self.chroma_subsample!r}")
+        require(self.jpeg_quality is None
+                or (isinstance(self.jpeg_quality, int) and not isinstance(self.jpeg_quality, bool)
+                    and 1 <= self.jpeg_quality <= 100),
+                f"jpeg_quality must be a whole number in [1, 100] or None, "
+                f"got {self.jpeg_quality!r}")
 
 
 @dataclass(frozen=True)
@@ -837,6 +894,146 @@ def _shaded_color_table(glove: GloveProfile, brightness: float) -> np.ndarray:
     return np.clip(np.rint(table), 0, 255).astype(np.uint8).reshape(-1, 3)
 
 
+# --------------------------------------------------------------------------- camera effects
+
+
+def planck_xy(temperature_k: float) -> tuple[float, float]:
+    """CIE 1931 chromaticity (x, y) of a black body at ``temperature_k`` (1667–25000 K):
+    the cubic approximation of the Planckian locus by Kim et al. (2002, US patent
+    7,024,034), within 0.001 of the exact locus."""
+    T = float(temperature_k)
+    lo, hi = COLOR_TEMPERATURE_RANGE_K
+    if not lo <= T <= hi:
+        raise InputError(f"colour temperature must be in [{lo:g}, {hi:g}] K, got {T:g}")
+    if T <= 4000.0:
+        x = -0.2661239e9 / T**3 - 0.2343589e6 / T**2 + 0.8776956e3 / T + 0.179910
+    else:
+        x = -3.0258469e9 / T**3 + 2.1070379e6 / T**2 + 0.2226347e3 / T + 0.240390
+    if T <= 2222.0:
+        y = -1.1063814 * x**3 - 1.34811020 * x**2 + 2.18555832 * x - 0.20219683
+    elif T <= 4000.0:
+        y = -0.9549476 * x**3 - 1.37418593 * x**2 + 2.09137015 * x - 0.16748867
+    else:
+        y = 3.0817580 * x**3 - 5.87338670 * x**2 + 3.75112997 * x - 0.37001483
+    return x, y
+
+
+#: CIE XYZ → linear sRGB (IEC 61966-2-1, D65).
+_XYZ_TO_SRGB = np.array([[3.2404542, -1.5371385, -0.4985314],
+                         [-0.9692660, 1.8760108, 0.0415560],
+                         [0.0556434, -0.2040259, 1.0572252]])
+#: Luminance weights of linear sRGB.
+_SRGB_LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def white_balance_gains(color_temperature_k: float, white_balance_k: float) -> np.ndarray:
+    """(3,) linear-light gains (R, G, B) of a black-body light at ``color_temperature_k``
+    under a white balance set for ``white_balance_k``: the ratio of the two lights' linear
+    sRGB, scaled so that white keeps its luminance."""
+    def rgb(T: float) -> np.ndarray:
+        x, y = planck_xy(T)
+        v = _XYZ_TO_SRGB @ np.array([x / y, 1.0, (1.0 - x - y) / y])
+        return np.maximum(v, 1e-6)
+
+    gains = rgb(color_temperature_k) / rgb(white_balance_k)
+    return gains / float(_SRGB_LUMA @ gains)
+
+
+def _srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def _linear_to_srgb(v: np.ndarray) -> np.ndarray:
+    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1.0 / 2.4) - 0.055)
+
+
+def _cast_lut(gains_rgb: np.ndarray) -> np.ndarray:
+    """A (1, 256, 3) uint8 table for ``cv2.LUT`` on BGR frames: decode sRGB, apply the gains
+    in linear light, clip, encode."""
+    v = _srgb_to_linear(np.arange(256) / 255.0)
+    out = _linear_to_srgb(np.clip(v[:, None] * np.asarray(gains_rgb)[::-1][None, :], 0.0, 1.0))
+    return np.clip(np.rint(out * 255.0), 0, 255).astype(np.uint8).reshape(1, 256, 3)
+
+
+def _line_kernel(length_px: float, direction: np.ndarray) -> np.ndarray:
+    """A normalised (k, k) float32 kernel: a segment of ``length_px`` through the centre
+    along ``direction`` (u, v), sampled densely and splatted bilinearly, so sub-pixel
+    lengths and any angle are honoured."""
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    half = int(math.ceil(length_px / 2.0)) + 1
+    k = 2 * half + 1
+    kernel = np.zeros((k, k), dtype=np.float64)
+    steps = np.linspace(-0.5, 0.5, max(16, int(8 * length_px)) + 1) * length_px
+    for p in steps:
+        u, v = half + p * d[0], half + p * d[1]
+        u0, v0 = int(math.floor(u)), int(math.floor(v))
+        fu, fv = u - u0, v - v0
+        kernel[v0, u0] += (1 - fu) * (1 - fv)
+        kernel[v0, u0 + 1] += fu * (1 - fv)
+        kernel[v0 + 1, u0] += (1 - fu) * fv
+        kernel[v0 + 1, u0 + 1] += fu * fv
+    return (kernel / kernel.sum()).astype(np.float32)
+
+
+def _smear_hand(frame: np.ndarray, rgb_s: np.ndarray, background_s: np.ndarray,
+                window: tuple[slice, slice], s: int, kernel: np.ndarray) -> None:
+    """Composite the hand's samples over ``frame`` (in place) smeared by ``kernel``: a moving
+    object over a static background, ``blur(hand · α) + background · (1 − blur(α))``, so
+    the background stays sharp and the hand's edges turn translucent along the motion."""
+    height, width = frame.shape[:2]
+    alpha_s = 1.0 - background_s.astype(np.float32)
+    premult_s = rgb_s.astype(np.float32) * alpha_s[..., None]
+    rows, cols = window
+    size = (cols.stop - cols.start, rows.stop - rows.start)
+    if s > 1:
+        premult = cv2.resize(premult_s, size, interpolation=cv2.INTER_AREA)
+        alpha = cv2.resize(alpha_s, size, interpolation=cv2.INTER_AREA)
+    else:
+        premult, alpha = premult_s, alpha_s
+    m = kernel.shape[0] // 2
+    r0, r1 = max(rows.start - m, 0), min(rows.stop + m, height)
+    c0, c1 = max(cols.start - m, 0), min(cols.stop + m, width)
+    hand = np.zeros((r1 - r0, c1 - c0, 3), dtype=np.float32)
+    cover = np.zeros((r1 - r0, c1 - c0), dtype=np.float32)
+    inner = (slice(rows.start - r0, rows.stop - r0), slice(cols.start - c0, cols.stop - c0))
+    hand[inner] = premult
+    cover[inner] = alpha
+    hand = cv2.filter2D(hand, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    cover = cv2.filter2D(cover, -1, kernel, borderType=cv2.BORDER_CONSTANT)
+    under = frame[r0:r1, c0:c1].astype(np.float32)
+    out = hand + under * (1.0 - np.clip(cover, 0.0, 1.0))[..., None]
+    frame[r0:r1, c0:c1] = np.clip(out + 0.5, 0, 255).astype(np.uint8)
+
+
+def subsample_chroma(frame_bgr: np.ndarray, mode: str) -> np.ndarray:
+    """The frame with its chroma at an encoder's resolution: YCrCb (BT.601, OpenCV's), Cr
+    and Cb area-averaged over 2×1 (``"4:2:2"``) or 2×2 (``"4:2:0"``) blocks and scaled
+    back bilinearly as a decoder does; luma untouched (up to the round trip's rounding)."""
+    if mode == "4:4:4":
+        return frame_bgr
+    if mode not in CHROMA_SUBSAMPLING:
+        raise InputError(f"chroma subsampling must be one of {', '.join(CHROMA_SUBSAMPLING)}, "
+                         f"got {mode!r}")
+    height, width = frame_bgr.shape[:2]
+    ycc = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2YCrCb)
+    small = ((width + 1) // 2, (height + 1) // 2 if mode == "4:2:0" else height)
+    chroma = cv2.resize(ycc[..., 1:], small, interpolation=cv2.INTER_AREA)
+    ycc[..., 1:] = cv2.resize(chroma, (width, height), interpolation=cv2.INTER_LINEAR)
+    return cv2.cvtColor(ycc, cv2.COLOR_YCrCb2BGR)
+
+
+def jpeg_round_trip(frame_bgr: np.ndarray, quality: int) -> np.ndarray:
+    """The frame JPEG-encoded at ``quality`` (1–100, full-resolution chroma) and decoded."""
+    ok, data = cv2.imencode(".jpg", frame_bgr, [
+        cv2.IMWRITE_JPEG_QUALITY, int(quality),
+        cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444])
+    decoded = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else None
+    if decoded is None:
+        raise InputError(f"JPEG round trip failed at quality {quality}")
+    return decoded
+
+
 @lru_cache(maxsize=1)
 def _normal_quantiles(levels: int = 65536) -> np.ndarray:
     """Standard normal quantiles at ``(k + 1/2) / levels``, float32: a lookup table that
@@ -885,8 +1082,12 @@ class GloveRenderer:
                             else self._background_s)
         self._shaded_colors = _shaded_color_table(glove, options.brightness)
         self._noise_table = _normal_quantiles() * np.float32(options.noise_sigma)
+        self._cast_lut = (None if options.color_temperature_k == options.white_balance_k
+                          else _cast_lut(white_balance_gains(options.color_temperature_k,
+                                                             options.white_balance_k)))
 
-    def render(self, T_camera_palm: np.ndarray, angles_rad: np.ndarray) -> RenderedFrame:
+    def render(self, T_camera_palm: np.ndarray, angles_rad: np.ndarray, *,
+               motion_px: np.ndarray | tuple[float, float] | None = None) -> RenderedFrame:
         """Render one frame.
 
         Parameters
@@ -894,6 +1095,10 @@ class GloveRenderer:
         T_camera_palm : (4, 4) float, mm; the palm (marker) frame in the camera frame
         angles_rad : (5, 4) float, radians; anatomical, ``DIGITS`` × chain order (not
             clamped: any angles render)
+        motion_px : (2,) float, pixels (du, dv), or None
+            The hand's image motion over this frame: the direction of the motion blur
+            (``SceneOptions.motion_blur_px`` sets its length; below 0.01 px the hand is
+            still and not blurred). Required when ``motion_blur_px > 0``, unused otherwise.
 
         Returns
         -------
@@ -902,10 +1107,20 @@ class GloveRenderer:
         Raises
         ------
         InputError
-            A wrongly shaped or non-finite input, or a transform that is not rigid.
+            A wrongly shaped or non-finite input, a transform that is not rigid, or motion
+            blur without ``motion_px``.
         """
         T = _checked_transform(T_camera_palm)
         angles = _checked_angles(angles_rad)
+        motion = None
+        if self.options.motion_blur_px > 0:
+            if motion_px is None:
+                raise InputError("SceneOptions.motion_blur_px > 0 needs the hand's image "
+                                 "motion: pass motion_px=(du, dv) to render()")
+            motion = np.asarray(motion_px, dtype=np.float64)
+            if motion.shape != (2,) or not np.all(np.isfinite(motion)):
+                raise InputError(f"motion_px must be two finite numbers (du, dv) in pixels, "
+                                 f"got {motion_px!r}")
         joints_palm = self.glove.hand.joint_points_palm(angles)
         prims = _hand_primitives(self.glove, self._palm, T, joints_palm,
                                  forearm=self.options.forearm)
@@ -919,7 +1134,7 @@ class GloveRenderer:
             cap_visible_fraction=cap_fraction, cap_visible_px=cap_px,
             marker_visible_fraction=self._marker_visibility(raster, T),
         )
-        return RenderedFrame(image_bgr=self._compose(raster), truth=truth)
+        return RenderedFrame(image_bgr=self._compose(raster, motion), truth=truth)
 
     # ------------------------------------------------------------------ rasterisation
 
@@ -1018,12 +1233,15 @@ class GloveRenderer:
 
     # ------------------------------------------------------------------ output
 
-    def _compose(self, raster: _Raster) -> np.ndarray:
-        """The shaded samples over the background, block-averaged, blurred and noised."""
+    def _compose(self, raster: _Raster, motion_px: np.ndarray | None) -> np.ndarray:
+        """The shaded samples over the background, block-averaged, then the camera's
+        degradations in order: colour cast, motion blur of the hand, blur, noise, chroma
+        subsampling, JPEG."""
+        opts = self.options
         frame = self._background.copy()
         zb = raster.zbuffer
         if zb is not None:
-            s = self.options.supersample
+            s = opts.supersample
             h, w = zb.ids.shape
             level = cv2.convertScaleAbs(zb.shade, alpha=255.0).astype(np.uint16)
             rgb = np.take(self._shaded_colors, zb.ids.astype(np.uint16) * 256 + level, axis=0)
@@ -1031,20 +1249,34 @@ class GloveRenderer:
             if face is not None:
                 window = zb.local(face.box)
                 printed = cv2.convertScaleAbs(face.color_bgr,
-                                              alpha=face.shade * self.options.brightness)
+                                              alpha=face.shade * opts.brightness)
                 top = (zb.ids[window] == _PALM_TOP).view(np.uint8)
                 rgb[window] = cv2.copyTo(printed, top, rgb[window])
-            rgb = cv2.copyTo(self._background_s[zb.r0:zb.r0 + h, zb.c0:zb.c0 + w],
-                             (zb.ids == _BACKGROUND).view(np.uint8), rgb)
-            if s > 1:
-                rgb = cv2.resize(rgb, (w // s, h // s), interpolation=cv2.INTER_AREA)
-            frame[zb.r0 // s:(zb.r0 + h) // s, zb.c0 // s:(zb.c0 + w) // s] = rgb
-        if self.options.blur_px > 0:
-            frame = cv2.GaussianBlur(frame, (0, 0), self.options.blur_px)
-        if self.options.noise_sigma == 0:
-            return frame
-        draws = self._rng.integers(0, len(self._noise_table), frame.shape, dtype=np.uint16)
-        return cv2.add(frame, np.take(self._noise_table, draws), dtype=cv2.CV_8U)
+            background = (zb.ids == _BACKGROUND).view(np.uint8)
+            rows = slice(zb.r0 // s, (zb.r0 + h) // s)
+            cols = slice(zb.c0 // s, (zb.c0 + w) // s)
+            if motion_px is not None and float(np.hypot(*motion_px)) >= 0.01:
+                _smear_hand(frame, rgb, background, (rows, cols), s,
+                            _line_kernel(opts.motion_blur_px, motion_px))
+            else:
+                rgb = cv2.copyTo(self._background_s[zb.r0:zb.r0 + h, zb.c0:zb.c0 + w],
+                                 background, rgb)
+                if s > 1:
+                    rgb = cv2.resize(rgb, (w // s, h // s), interpolation=cv2.INTER_AREA)
+                frame[rows, cols] = rgb
+        if self._cast_lut is not None:
+            frame = cv2.LUT(frame, self._cast_lut)
+        if opts.blur_px > 0:
+            frame = cv2.GaussianBlur(frame, (0, 0), opts.blur_px)
+        if opts.noise_sigma > 0:
+            draws = self._rng.integers(0, len(self._noise_table), frame.shape,
+                                       dtype=np.uint16)
+            frame = cv2.add(frame, np.take(self._noise_table, draws), dtype=cv2.CV_8U)
+        if opts.chroma_subsample != "4:4:4":
+            frame = subsample_chroma(frame, opts.chroma_subsample)
+        if opts.jpeg_quality is not None:
+            frame = jpeg_round_trip(frame, opts.jpeg_quality)
+        return frame
 
     def _cap_visibility(self, raster: _Raster, prims: _Primitives
                         ) -> tuple[np.ndarray, np.ndarray]:
