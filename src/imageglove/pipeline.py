@@ -309,7 +309,8 @@ class Tracker:
                 angles = self._filtered(i, raw, ts)
                 confidence = (float(caps.confidence[i]) * quality * palm_weight
                               * math.exp(-((gap / (0.25 * opts.max_gap_mm)) ** 2)))
-                self._before[i] = self._angles[i]
+                # no velocity across an acquisition: the pose before it is not this finger's
+                self._before[i] = self._angles[i] if self._tracked_last[i] else angles
                 self._angles[i] = angles
                 self._last_seen_s[i] = ts
                 tip = digit.tip_palm(angles)
