@@ -69,16 +69,20 @@ def test_glove_init_and_check(tmp_path: Path, capsys) -> None:
 
 
 def test_bench_json_has_the_promised_summary(capsys) -> None:
-    code, out, _ = run(["bench", "--json", "--frames", "4"], capsys)
+    code, out, _ = run(["bench", "--json", "--frames", "4", "--conditions", "still", "sweep"],
+                       capsys)
     assert code == 0
     report = json.loads(out)
-    s = report["summary"]["thesis"]
-    for key in ("fingertip_error_mm_median", "fingertip_error_mm_p95",
-                "joint_error_deg_median", "joint_error_deg_p95",
-                "palm_rotation_error_deg_median", "palm_translation_error_mm_median",
-                "tracked_fraction", "ms_per_frame_median", "abduction_error_deg_median",
-                "thumb_error_deg_median"):
-        assert key in s, key
+    assert set(report["summary"]) == {"thesis", "full"}
+    for method, s in report["summary"].items():
+        for key in ("fingertip_error_mm_median", "fingertip_error_mm_p95",
+                    "joint_error_deg_median", "joint_error_deg_p95",
+                    "palm_rotation_error_deg_median", "palm_translation_error_mm_median",
+                    "tracked_fraction", "ms_per_frame_median", "abduction_error_deg_median",
+                    "thumb_error_deg_median", "jitter_mm_std", "lag_frames",
+                    "hidden_flagged_fraction", "palm_available_fraction_partly_covered"):
+            assert key in s, (method, key)
+        assert set(s["conditions"]) == {"still", "sweep"}
     assert set(report["experiments"]) == {"fist", "scissors", "open", "free"}
 
 
