@@ -276,7 +276,10 @@ def test_refinement_keeps_corners_without_edges() -> None:
 def test_reprojection_error_matches_opencv(rng: np.random.Generator) -> None:
     camera = default_camera()
     T = view(30.0, 450.0)
-    pose = MarkerDetector(SPEC, camera).detect(marker_frame(camera, T, rng))
+    # ArUco's corners' own pose: with track_partial the detector refines it on the
+    # printed pattern's edges (test_marker_tracking), off OpenCV's IPPE minimum.
+    pose = MarkerDetector(SPEC, camera, track_partial=False).detect(
+        marker_frame(camera, T, rng))
     assert pose is not None
     rvec = cv2.Rodrigues(pose.R_camera_palm)[0]
     projected, _ = cv2.projectPoints(SPEC.object_points(), rvec, pose.t_camera_palm_mm,
@@ -388,7 +391,10 @@ def test_detector_disambiguates_with_the_pose_it_holds(rng: np.random.Generator)
     first = detector.detect(frame)
     assert first is not None
     # An ambiguous view: the mirror (the worse solution) reprojects within the floor too.
-    assert first.ambiguity_ratio * first.reprojection_error_px < AMBIGUITY_FLOOR_PX
+    _, _, _, cv_errors = cv2.solvePnPGeneric(
+        SPEC.object_points(), first.corners_px, camera.camera_matrix, camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    assert math.sqrt(2) * cv_errors.max() < AMBIGUITY_FLOOR_PX  # OpenCV's RMS is per axis
     truth_pose = MarkerPose(T, first.corners_px, 0.0, 1.0)
     mirror = max(ippe_solutions(first.corners_px, camera),
                  key=lambda S: angle_deg(S[:3, :3], T[:3, :3]))

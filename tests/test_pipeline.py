@@ -199,3 +199,18 @@ def test_palm_is_predicted_over_a_short_gap_then_lost() -> None:
     assert statuses[9] is PalmStatus.MEASURED
     assert statuses[10] is PalmStatus.PREDICTED
     assert statuses[-1] is PalmStatus.LOST
+
+
+def test_palm_source_is_reported_and_the_thesis_detects_only() -> None:
+    seq = render_sequence("fist", CAMERA, GLOVE, frames=40, seed=1)
+    sources: dict[Method, set] = {m: set() for m in Method}
+    for m in Method:
+        tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method=m))
+        for img, ts in zip(seq.images, seq.timestamps_s, strict=True):
+            pose = tracker.process(img, float(ts))
+            if pose.palm_status is PalmStatus.MEASURED:
+                sources[m].add(pose.palm_source)
+            else:
+                assert pose.palm_source is None
+    assert sources[Method.THESIS] == {"detected"}
+    assert sources[Method.FULL] - {"detected"}  # a covered marker is tracked, not lost

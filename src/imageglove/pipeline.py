@@ -114,6 +114,9 @@ class HandPose:
     marker_error_px: float
     digits: tuple[DigitPose, ...]
     timings_ms: dict[str, float]
+    #: what a measured palm pose came from: "detected" (the whole marker), "partial" (a
+    #: covered corner), "tracked" (its visible edges); None when not measured
+    palm_source: str | None = None
 
     def digit(self, name: str) -> DigitPose:
         return self.digits[DIGITS.index(name)]
@@ -186,7 +189,9 @@ class Tracker:
         self.glove = glove
         self.options = options or TrackerOptions()
         self._full = self.options.method is Method.FULL
-        self._marker = MarkerDetector(glove.marker, camera)
+        # the thesis detects the whole marker or nothing (ARToolKit); the full method also
+        # checks every detection against the printed pattern and tracks it when covered
+        self._marker = MarkerDetector(glove.marker, camera, track_partial=self._full)
         self._caps = CapDetector(build_lut(glove.cap_colors_rgb))
         self._workspace_palm = hand_workspace_palm(glove)
         self._trajectories: tuple[Trajectory, ...] = tuple(
@@ -240,7 +245,8 @@ class Tracker:
             digits = self._digits(T_meas, T_out, caps, ts, palm_weight, timings)
             error = math.nan if marker is None else float(marker.reprojection_error_px)
             pose = HandPose(self._frame_index, ts, palm_status, T_out.copy(), error,
-                            digits, timings)
+                            digits, timings,
+                            palm_source=None if marker is None else marker.source.value)
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
         self._frame_index += 1
         return pose

@@ -39,6 +39,7 @@ def pose_record(*, frame_index: int, timestamp_s: float, palm_status: str,
                 T_camera_palm: np.ndarray | None, digit_statuses: Sequence[str],
                 confidences: Sequence[float], tips_px: np.ndarray, tips_camera: np.ndarray,
                 angles_rad: np.ndarray, marker_error_px: float = math.nan,
+                palm_source: str | None = None,
                 timings_ms: dict[str, float] | None = None,
                 truth: dict[str, Any] | None = None) -> dict[str, Any]:
     """One frame as the stream's JSON object.
@@ -67,6 +68,7 @@ def pose_record(*, frame_index: int, timestamp_s: float, palm_status: str,
             "T_camera_palm": _list(T_camera_palm, 7),
             "marker_error_px": (round(float(marker_error_px), 4)
                                 if math.isfinite(marker_error_px) else None),
+            "source": palm_source,
         },
         "digits": digits,
     }
@@ -231,4 +233,4 @@ def hand_pose_record(pose: Any) -> dict[str, Any]:
         tips_px=np.stack([d.tip_px for d in pose.digits]),
         tips_camera=np.stack([d.tip_camera for d in pose.digits]),
         angles_rad=pose.angles_rad(), marker_error_px=pose.marker_error_px,
-        timings_ms=pose.timings_ms)
+        palm_source=pose.palm_source, timings_ms=pose.timings_ms)
