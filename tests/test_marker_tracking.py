@@ -484,3 +484,33 @@ def test_rendered_sequences_keep_the_palm_pose(motion: str, seed: int, frames: i
     detected = [i for i in full
                 if poses[i] is not None and poses[i].source is MarkerSource.DETECTED]
     assert len(detected) >= TARGET_SHARE * len(full)
+
+
+def test_a_clean_continuing_detection_skips_the_pattern_fit(monkeypatch) -> None:
+    from imageglove.bench import render_sequence
+    from imageglove.camera import default_camera
+    from imageglove.glove import default_glove
+
+    camera, glove = default_camera(), default_glove()
+    seq = render_sequence("open", camera, glove, frames=6, seed=11)
+    detector = MarkerDetector(glove.marker, camera)
+    calls: list[int] = []
+    real = MarkerDetector._checked
+
+    def spy(self, *args, **kwargs):
+        calls.append(1)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(MarkerDetector, "_checked", spy)
+    poses = [detector.detect(img) for img in seq.images]
+    assert all(p is not None for p in poses)
+    assert calls and len(calls) < len(poses)  # the first, with no pose to continue, is fitted
+    # a pose the last one cannot explain is fitted again
+    detector.detect(seq.images[0], previous=replace_pose_far(poses[-1]))
+    assert len(calls) >= 2
+
+
+def replace_pose_far(pose):
+    T = pose.T_camera_palm.copy()
+    T[:3, 3] += [80.0, 0.0, 0.0]
+    return type(pose)(T, pose.corners_px, pose.reprojection_error_px, pose.ambiguity_ratio)

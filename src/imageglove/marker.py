@@ -88,6 +88,15 @@ AMBIGUITY_RATIO_MAX = 3.0
 #: 0.1 % once the mirror's error must also exceed 0.5 px.
 AMBIGUITY_FLOOR_PX = 0.5
 
+#: A detection is trusted without the pattern fit (``MarkerDetector._consistent``) when
+#: its corners' RMS reprojection error is at most this (pixels)...
+TRUST_RMS_PX = 0.08
+#: ...its mirror solution explains the corners at least this many times worse...
+TRUST_RATIO = 5.0
+#: ...and it moved at most this far and turned at most this much since last frame.
+TRUST_STEP_MM = 25.0
+TRUST_TURN_RAD = math.radians(8.0)
+
 #: The smallest margin (pixels) around last frame's marker searched first.
 ROI_MARGIN_MIN_PX = 24.0
 
@@ -1098,7 +1107,12 @@ class MarkerDetector:
             previous if previous is not None else self._previous,
             ambiguity_ratio_max=self.ambiguity_ratio_max,
             ambiguity_floor_px=self.ambiguity_floor_px)
-        if self.track_partial:
+        if self.track_partial and self._consistent(pose, previous):
+            # trusted as it is; the print's grey levels are still refreshed for tracking
+            levels = print_levels(gray, self._pattern, pose.T_camera_palm, self.camera)
+            if levels is not None:
+                self._levels = levels
+        elif self.track_partial:
             checked = self._checked(gray, pose, previous)
             if checked is None:
                 self._miss(gray)
@@ -1107,6 +1121,20 @@ class MarkerDetector:
         return self._keep(pose, found, gray)
 
     # ------------------------------------------------------------------ internals
+
+    def _consistent(self, pose: MarkerPose, previous: MarkerPose | None) -> bool:
+        """A detection that needs no fit to the printed pattern (which costs ~1.5 ms): its
+        four corners fit a square closely (a covered corner bends them: 0.35 px RMS where
+        clean views give 0.005–0.02 px), its mirror solution is clearly worse, and it
+        continues last frame's measured pose."""
+        last = previous if previous is not None else self._previous
+        if last is None or self._age != 0:
+            return False
+        if pose.reprojection_error_px > TRUST_RMS_PX or pose.ambiguity_ratio < TRUST_RATIO:
+            return False
+        step_mm = float(np.linalg.norm(pose.t_camera_palm_mm - last.t_camera_palm_mm))
+        turn = rotation_angle_rad(pose.R_camera_palm, last.R_camera_palm)
+        return step_mm <= TRUST_STEP_MM and turn <= TRUST_TURN_RAD
 
     def _tracked(self, gray: np.ndarray, previous: MarkerPose | None) -> MarkerPose | None:
         """The marker tracked from the last pose (or ``previous``), or None."""
