@@ -202,3 +202,13 @@ def test_conditions_table_lists_every_condition_and_method() -> None:
     assert len(lines) == 2 + 3
     assert lines[2].startswith("baseline") and "1.23" in lines[2] and "full" in lines[3]
     assert lines[4].startswith("mocap:x") and lines[4].split()[-1] == "-"
+
+
+def test_json_ready_makes_strict_json() -> None:
+    import json
+
+    from imageglove.evaluation import json_ready
+
+    out = json_ready({"a": float("nan"), "b": [np.float64(1.5), np.inf], "c": {"d": np.int64(3)}})
+    assert out == {"a": None, "b": [1.5, None], "c": {"d": 3}}
+    json.dumps(out, allow_nan=False)

@@ -18,7 +18,7 @@ import numpy as np
 
 from imageglove.camera import CameraModel, default_camera
 from imageglove.errors import InputError
-from imageglove.evaluation import score
+from imageglove.evaluation import json_ready, score
 from imageglove.glove import GloveProfile, default_glove
 from imageglove.hand import DIGITS
 from imageglove.io.posestream import hand_pose_record, pose_record, stream_from_records
@@ -428,8 +428,8 @@ def run_bench(config: BenchConfig = BenchConfig(), *, camera: CameraModel | None
                    "methods": [m.value for m in config.methods],
                    "camera": f"{camera.width}x{camera.height} f={camera.fx:.0f}px",
                    "hand_length_mm": glove.hand_length_mm, "threads": 1},
-        "summary": _clean(summary),
-        "experiments": _clean(per_exp),
+        "summary": json_ready(summary),
+        "experiments": json_ready(per_exp),
     }
 
 
@@ -444,15 +444,6 @@ def _score_pool(streams: dict[str, dict[str, tuple[list, list]]], groups: Sequen
     if not est:
         return {}
     return score(stream_from_records(est), stream_from_records(truth))
-
-
-def _clean(obj: Any) -> Any:
-    """NaN → None so the report is strict JSON."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def summary_columns(report: dict[str, Any], methods: Sequence[str]) -> dict[str, dict]:

@@ -15,8 +15,6 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-import numpy as np
-
 from imageglove import __version__
 from imageglove.errors import InputError
 
@@ -61,22 +59,26 @@ def _positive_int(text: str) -> int:
     return v
 
 
-def _positive_float(text: str) -> float:
+def _finite_float(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    v = _finite_float(text)
+    if v <= 0:
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return v
 
 
 def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
+    v = _finite_float(text)
+    if v < 0:
         raise argparse.ArgumentTypeError(f"must be zero or more, got {text}")
     return v
 
@@ -265,12 +267,12 @@ def cmd_render(a: argparse.Namespace) -> int:
 
 
 def cmd_score(a: argparse.Namespace) -> int:
-    from imageglove.evaluation import format_table, score
+    from imageglove.evaluation import format_table, json_ready, score
     from imageglove.io.posestream import read_pose_stream
 
     summary = score(read_pose_stream(a.poses), read_pose_stream(a.truth))
     if a.json:
-        print(json.dumps(_finite(summary), indent=2))
+        print(json.dumps(json_ready(summary), indent=2))
     else:
         print(format_table({"estimate": summary}))
     return 0
@@ -382,16 +384,6 @@ def cmd_demo(a: argparse.Namespace) -> int:
           f"{out}/camera.yaml, {out}/glove.toml")
     print(f"score it again: imageglove score {out}/poses.jsonl {out}/truth.jsonl")
     return 0
-
-
-def _finite(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
 
 
 COMMANDS = {

@@ -368,3 +368,17 @@ def format_conditions_table(conditions: dict[str, dict[str, dict[str, Any]]]) ->
             lines.append((name if j == 0 else "").ljust(name_w) + method.ljust(method_w)
                          + "".join(cells))
     return "\n".join(lines)
+
+
+def json_ready(obj: Any) -> Any:
+    """A summary made strict JSON: NaN and infinities become None, NumPy scalars Python
+    numbers, recursively through dicts and lists."""
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
