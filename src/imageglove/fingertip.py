@@ -236,20 +236,22 @@ def surface_hits(c: np.ndarray, e: np.ndarray, profile: Profile) -> list[Surface
 
 def _hit(c: np.ndarray, e: np.ndarray, t: float, s: float, k: int, profile: Profile,
          dr: np.ndarray, dz: np.ndarray) -> SurfaceHit:
-    p = c + t * e
-    reach = profile.reach_mm[k] + s * dr[k]
-    theta0 = float(np.arctan2(p[1], p[0])) if reach >= 0 else float(np.arctan2(-p[1], -p[0]))
+    # scalar arithmetic: this runs for every intersection of every digit in every frame
+    ex, ey, ez = float(e[0]), float(e[1]), float(e[2])
+    px, py, pz = float(c[0]) + t * ex, float(c[1]) + t * ey, float(c[2]) + t * ez
+    drk, dzk = float(dr[k]), float(dz[k])
+    reach = float(profile.reach_mm[k]) + s * drk
+    sgn = 1.0 if reach >= 0 else -1.0
+    theta0 = math.atan2(sgn * py, sgn * px)
     # crossing angle in the (reach, height) half-plane: the ray's local direction there is
     # (d rho/dt, e_z); the profile's is (dr, dz)
-    rho = float(np.hypot(p[0], p[1]))
-    drho = float((p[0] * e[0] + p[1] * e[1]) / rho) if rho > 1e-9 else 0.0
-    sgn = 1.0 if reach >= 0 else -1.0
-    u = np.array([sgn * drho, e[2]])
-    v = np.array([dr[k], dz[k]])
-    nu, nv = np.linalg.norm(u), np.linalg.norm(v)
-    crossing = float(abs(u[0] * v[1] - u[1] * v[0]) / (nu * nv)) if nu * nv > 0 else 0.0
+    rho = math.hypot(px, py)
+    u0 = sgn * (px * ex + py * ey) / rho if rho > 1e-9 else 0.0
+    nu, nv = math.hypot(u0, ez), math.hypot(drk, dzk)
+    crossing = abs(u0 * dzk - ez * drk) / (nu * nv) if nu * nv > 0 else 0.0
     th = profile.theta2_rad
-    return SurfaceHit(theta0, float(th[k] + s * (th[k + 1] - th[k])), p, float(t), crossing)
+    theta2 = float(th[k]) + s * (float(th[k + 1]) - float(th[k]))
+    return SurfaceHit(theta0, theta2, np.array([px, py, pz]), float(t), crossing)
 
 
 def nearest_surface_point(c: np.ndarray, e: np.ndarray, profile: Profile,
