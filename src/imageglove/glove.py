@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -146,9 +146,6 @@ class GloveProfile:
     @property
     def cap_colors_bgr(self) -> np.ndarray:
         return self.cap_colors_rgb[:, ::-1].copy()
-
-    def with_hand(self, hand: HandModel) -> GloveProfile:
-        return replace(self, hand=hand)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
