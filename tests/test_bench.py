@@ -31,25 +31,54 @@ GLOVE = default_glove()
 
 #: What docs/formats.md promised before the conditions, and what they added.
 SUMMARY_KEYS = (
-    "fingertip_error_mm_median", "fingertip_error_mm_p95", "joint_error_deg_median",
-    "joint_error_deg_p95", "abduction_error_deg_median", "thumb_error_deg_median",
-    "all_joints_error_deg_median", "all_joints_error_deg_p95",
-    "palm_rotation_error_deg_median", "palm_translation_error_mm_median", "tracked_fraction",
-    "hidden_flagged_fraction", "ms_per_frame_median", "jitter_mm_std", "lag_frames",
+    "fingertip_error_mm_median",
+    "fingertip_error_mm_p95",
+    "joint_error_deg_median",
+    "joint_error_deg_p95",
+    "abduction_error_deg_median",
+    "thumb_error_deg_median",
+    "all_joints_error_deg_median",
+    "all_joints_error_deg_p95",
+    "palm_rotation_error_deg_median",
+    "palm_translation_error_mm_median",
+    "tracked_fraction",
+    "hidden_flagged_fraction",
+    "ms_per_frame_median",
+    "jitter_mm_std",
+    "lag_frames",
     "palm_available_fraction_partly_covered",
     "palm_rotation_error_deg_partly_covered_median",
-    "palm_translation_error_mm_partly_covered_median", "conditions",
+    "palm_translation_error_mm_partly_covered_median",
+    "conditions",
 )
 #: The conditions of the issue, by name.
-PROMISED = ("dim_0.6", "bright_1.4", "warm_3000k", "cool_6500k", "motion_blur_8px",
-            "jpeg_q60", "h264_style", "occluded", "distance_300", "distance_500",
-            "distance_800", "tilt_60", "hand_small", "hand_large", "still", "sweep")
+PROMISED = (
+    "dim_0.6",
+    "bright_1.4",
+    "warm_3000k",
+    "cool_6500k",
+    "motion_blur_8px",
+    "jpeg_q60",
+    "h264_style",
+    "occluded",
+    "distance_300",
+    "distance_500",
+    "distance_800",
+    "tilt_60",
+    "hand_small",
+    "hand_large",
+    "still",
+    "sweep",
+)
 
 
 @pytest.fixture(scope="module")
 def tiny_report() -> dict:
-    config = BenchConfig(frames_per_experiment=3, frames_per_condition=12,
-                         conditions=("baseline", "occluded", "still", "sweep"))
+    config = BenchConfig(
+        frames_per_experiment=3,
+        frames_per_condition=12,
+        conditions=("baseline", "occluded", "still", "sweep"),
+    )
     return run_bench(config)
 
 
@@ -101,8 +130,7 @@ def test_every_condition_is_planned_as_documented() -> None:
     assert (scene["jpeg_q60"].jpeg_quality, scene["jpeg_q60"].chroma_subsample) == (60, "4:2:0")
     assert scene["h264_style"].chroma_subsample == "4:2:0"
     for d in (300, 500, 800):
-        depth = np.concatenate([p.motion.T_camera_palm[:, 2, 3]
-                                for p in by_group[f"distance_{d}"]])
+        depth = np.concatenate([p.motion.T_camera_palm[:, 2, 3] for p in by_group[f"distance_{d}"]])
         assert 0.94 * d <= depth.min() and depth.max() <= 1.06 * d
     tilt = {}
     for p in by_group["tilt_60"]:
@@ -159,19 +187,26 @@ def test_bench_command_prints_both_tables(capsys) -> None:
     out = capsys.readouterr().out
     assert "fingertip error" in out
     lines = out.splitlines()
-    head = next(i for i, line in enumerate(lines) if line.startswith("condition ")
-                and "method" in line)
-    names = [line.split()[0] for line in lines[head + 2:] if line and not line[0].isspace()
-             and not line.startswith("bench:")]
+    head = next(
+        i for i, line in enumerate(lines) if line.startswith("condition ") and "method" in line
+    )
+    names = [
+        line.split()[0]
+        for line in lines[head + 2 :]
+        if line and not line[0].isspace() and not line.startswith("bench:")
+    ]
     assert names == ["occluded", "still"]
     assert "wall time" in lines[-1]
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["bench", "--conditions", "nope"], "unknown condition(s) nope"),
-    (["bench", "--quick", "--frames", "5"], "not allowed with argument"),
-    (["bench", "--frames", "1", "--conditions"], "at least 2"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["bench", "--conditions", "nope"], "unknown condition(s) nope"),
+        (["bench", "--quick", "--frames", "5"], "not allowed with argument"),
+        (["bench", "--frames", "1", "--conditions"], "at least 2"),
+    ],
+)
 def test_bench_command_rejects_bad_options(args: list[str], needle: str, capsys) -> None:
     try:
         code = main(args)
@@ -194,9 +229,12 @@ def test_bench_help_names_every_condition() -> None:
 def test_a_calibrated_condition_tracks_with_the_calibrated_profile() -> None:
     # the warm cast defeats the nominal colours; 'calibrate colors' on a separate recording
     # under the same light brings the caps back
-    config = BenchConfig(frames_per_experiment=2, frames_per_condition=15,
-                         conditions=("warm_3000k", "warm_3000k_calibrated"),
-                         methods=(Method.FULL,))
+    config = BenchConfig(
+        frames_per_experiment=2,
+        frames_per_condition=15,
+        conditions=("warm_3000k", "warm_3000k_calibrated"),
+        methods=(Method.FULL,),
+    )
     rows = run_bench(config)["summary"]["full"]["conditions"]
     assert rows["warm_3000k"]["tracked_fraction"] < 0.2
     assert rows["warm_3000k_calibrated"]["tracked_fraction"] > 0.9

@@ -78,19 +78,28 @@ def _T(rng: np.random.Generator) -> np.ndarray:
     return T
 
 
-def _records(glove, angles: list[np.ndarray], Ts: list[np.ndarray | None],
-             dt: float = 1 / 30) -> list[dict]:
+def _records(
+    glove, angles: list[np.ndarray], Ts: list[np.ndarray | None], dt: float = 1 / 30
+) -> list[dict]:
     recs = []
     for i, (a, T) in enumerate(zip(angles, Ts, strict=True)):
         if T is None:
             tips = np.full((5, 3), np.nan)
         else:
             tips = glove.hand.tips_palm(a) @ T[:3, :3].T + T[:3, 3]
-        recs.append(pose_record(
-            frame_index=i, timestamp_s=i * dt, palm_status="measured" if T is not None
-            else "lost", T_camera_palm=T, digit_statuses=["tracked"] * 5,
-            confidences=[1.0] * 5, tips_px=np.zeros((5, 2)), tips_camera=tips,
-            angles_rad=a))
+        recs.append(
+            pose_record(
+                frame_index=i,
+                timestamp_s=i * dt,
+                palm_status="measured" if T is not None else "lost",
+                T_camera_palm=T,
+                digit_statuses=["tracked"] * 5,
+                confidences=[1.0] * 5,
+                tips_px=np.zeros((5, 2)),
+                tips_camera=tips,
+                angles_rad=a,
+            )
+        )
     return recs
 
 
@@ -119,8 +128,12 @@ def _tilted_glove(rng: np.random.Generator, handedness: str):
 def test_hierarchy_names_channels_and_motion_header() -> None:
     glove = default_glove()
     rng = np.random.default_rng(1)
-    recs = _records(glove, [_random_pose(rng, glove.hand) for _ in range(4)],
-                    [_T(rng) for _ in range(4)], dt=0.04)
+    recs = _records(
+        glove,
+        [_random_pose(rng, glove.hand) for _ in range(4)],
+        [_T(rng) for _ in range(4)],
+        dt=0.04,
+    )
     mocap = _parse(bvh_text(stream_from_records(recs), glove))
     names = mocap.get_joints_names()
     expected = ["Palm"]
@@ -137,8 +150,14 @@ def test_hierarchy_names_channels_and_motion_header() -> None:
         # the End Site hangs off the last joint, and only there
         assert len(list(mocap.get_joint(chain[-1]).filter("End"))) == 1
         assert all(not list(mocap.get_joint(j).filter("End")) for j in chain[:-1])
-    assert mocap.joint_channels("Palm") == ["Xposition", "Yposition", "Zposition",
-                                            "Zrotation", "Yrotation", "Xrotation"]
+    assert mocap.joint_channels("Palm") == [
+        "Xposition",
+        "Yposition",
+        "Zposition",
+        "Zrotation",
+        "Yrotation",
+        "Xrotation",
+    ]
     for j in names[1:]:
         assert mocap.joint_channels(j) == ["Zrotation", "Yrotation", "Xrotation"]
     assert mocap.nframes == 4
@@ -146,8 +165,9 @@ def test_hierarchy_names_channels_and_motion_header() -> None:
     assert all(len(f) == 6 + 3 * 4 * 5 for f in mocap.frames)
     # the first joint sits at the base origin, the rest are the link lengths
     for d in glove.hand.digits:
-        np.testing.assert_allclose(mocap.joint_offset(BVH_BASES[d.name]),
-                                   d.T_palm_base[:3, 3], atol=1e-6)
+        np.testing.assert_allclose(
+            mocap.joint_offset(BVH_BASES[d.name]), d.T_palm_base[:3, 3], atol=1e-6
+        )
         links = [np.linalg.norm(mocap.joint_offset(j)) for j in BVH_JOINTS[d.name][1:]]
         np.testing.assert_allclose(links, d.lengths_mm[:2], atol=1e-6)
 
@@ -164,16 +184,15 @@ def test_named_channels_give_back_the_anatomical_angles(handedness: str) -> None
         deg = np.degrees(stream.angles_rad[i])
         for k, d in enumerate(DIGITS):
             first, second, third = BVH_JOINTS[d]
-            z, y, x = mocap.frame_joint_channels(i, first, ["Zrotation", "Yrotation",
-                                                            "Xrotation"])
+            z, y, x = mocap.frame_joint_channels(i, first, ["Zrotation", "Yrotation", "Xrotation"])
             np.testing.assert_allclose([z, y, x], [deg[k, 0], deg[k, 1], 0.0], atol=0.01)
             for j, chain in ((second, 2), (third, 3)):
-                vals = mocap.frame_joint_channels(i, j, ["Zrotation", "Yrotation",
-                                                         "Xrotation"])
+                vals = mocap.frame_joint_channels(i, j, ["Zrotation", "Yrotation", "Xrotation"])
                 np.testing.assert_allclose(vals, [0.0, deg[k, chain], 0.0], atol=0.01)
     # the stream's exact degrees (three decimals) come back exactly
     assert mocap.frame_joint_channel(0, "Index_PIP", "Yrotation") == pytest.approx(
-        recs[0]["digits"]["index"]["joints_deg"]["pip"], abs=1e-9)
+        recs[0]["digits"]["index"]["joints_deg"]["pip"], abs=1e-9
+    )
 
 
 def _check_fk(mocap: Bvh, stream, glove, T_hold: list[np.ndarray]) -> None:
@@ -186,9 +205,15 @@ def _check_fk(mocap: Bvh, stream, glove, T_hold: list[np.ndarray]) -> None:
         pts_camera = pts @ T[:3, :3].T + T[:3, 3]
         for k, d in enumerate(DIGITS):
             first, second, third = BVH_JOINTS[d]
-            got = np.stack([world[BVH_BASES[d]][:3, 3], world[first][:3, 3],
-                            world[second][:3, 3], world[third][:3, 3],
-                            world[f"{third}/End"][:3, 3]])
+            got = np.stack(
+                [
+                    world[BVH_BASES[d]][:3, 3],
+                    world[first][:3, 3],
+                    world[second][:3, 3],
+                    world[third][:3, 3],
+                    world[f"{third}/End"][:3, 3],
+                ]
+            )
             want = np.concatenate([pts_camera[k, :1], pts_camera[k]])
             np.testing.assert_allclose(got, want, atol=0.01, err_msg=f"{d} frame {i}")
 
@@ -231,8 +256,11 @@ def test_fk_of_a_rendered_sequence() -> None:
 
 def test_euler_zyx_round_trip(rng: np.random.Generator) -> None:
     mats = [Rotation.random(random_state=rng).as_matrix() for _ in range(50)]
-    mats += [Rotation.from_euler("ZYX", [a, b, 0.0], degrees=True).as_matrix()
-             for a in (-170.0, 0.0, 35.0) for b in (-90.0, 90.0)]
+    mats += [
+        Rotation.from_euler("ZYX", [a, b, 0.0], degrees=True).as_matrix()
+        for a in (-170.0, 0.0, 35.0)
+        for b in (-90.0, 90.0)
+    ]
     for R in mats:
         z, y, x = euler_zyx_deg(R)
         back = _axis_rotation("Z", z) @ _axis_rotation("Y", y) @ _axis_rotation("X", x)
@@ -269,11 +297,16 @@ def test_frame_time_from_fps_and_errors() -> None:
     with pytest.raises(InputError, match="positive"):
         bvh_text(one, glove, fps=0.0)
     # a median: one long gap does not change the frame time
-    recs = _records(glove, [_random_pose(rng, glove.hand) for _ in range(5)],
-                    [_T(rng) for _ in range(5)], dt=0.02)
+    recs = _records(
+        glove,
+        [_random_pose(rng, glove.hand) for _ in range(5)],
+        [_T(rng) for _ in range(5)],
+        dt=0.02,
+    )
     recs[4]["timestamp_s"] = 1.0
     assert _parse(bvh_text(stream_from_records(recs), glove)).frame_time == pytest.approx(
-        0.02, abs=1e-6)
+        0.02, abs=1e-6
+    )
 
 
 # --------------------------------------------------------------------------- the CLI
@@ -282,8 +315,9 @@ def test_frame_time_from_fps_and_errors() -> None:
 def _stream_file(tmp_path: Path, handedness: str = "right", n: int = 4) -> tuple[Path, list]:
     glove = default_glove(handedness)  # type: ignore[arg-type]
     rng = np.random.default_rng(8)
-    recs = _records(glove, [_random_pose(rng, glove.hand) for _ in range(n)],
-                    [_T(rng) for _ in range(n)])
+    recs = _records(
+        glove, [_random_pose(rng, glove.hand) for _ in range(n)], [_T(rng) for _ in range(n)]
+    )
     path = tmp_path / "poses.jsonl"
     with PoseStreamWriter(path) as w:
         for r in recs:
@@ -317,7 +351,8 @@ def test_export_bvh_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert "4 frames" in capsys.readouterr().out
     mocap = _parse(out.read_text())
     assert mocap.frame_joint_channel(3, "Thumb_CM", "Zrotation") == pytest.approx(
-        recs[3]["digits"]["thumb"]["joints_deg"]["cm_radial"], abs=1e-9)
+        recs[3]["digits"]["thumb"]["joints_deg"]["cm_radial"], abs=1e-9
+    )
     stream = read_pose_stream(poses)
     _check_fk(mocap, stream, default_glove("left"), stream.T_camera_palm)
 
@@ -345,7 +380,8 @@ def test_export_bvh_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_write_bvh_unwritable(tmp_path: Path) -> None:
     glove = default_glove()
     rng = np.random.default_rng(9)
-    stream = stream_from_records(_records(glove, [_random_pose(rng, glove.hand)] * 2,
-                                          [_T(rng)] * 2))
+    stream = stream_from_records(
+        _records(glove, [_random_pose(rng, glove.hand)] * 2, [_T(rng)] * 2)
+    )
     with pytest.raises(InputError, match="cannot write"):
         write_bvh(stream, glove, tmp_path)  # a folder

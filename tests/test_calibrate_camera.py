@@ -44,9 +44,13 @@ def views() -> list[tuple[str, np.ndarray]]:
     rng = np.random.default_rng(4)
     board = default_board()
     poses = board_poses(board, TRUE_CAMERA, rng, count=10)
-    return [(f"view{i:02d}.png", render_board_view(board, TRUE_CAMERA, T, rng=rng,
-                                                   blur_px=0.6, noise_sigma=2.0))
-            for i, T in enumerate(poses)]
+    return [
+        (
+            f"view{i:02d}.png",
+            render_board_view(board, TRUE_CAMERA, T, rng=rng, blur_px=0.6, noise_sigma=2.0),
+        )
+        for i, T in enumerate(poses)
+    ]
 
 
 def write_views(folder: Path, images: list[tuple[str, np.ndarray]]) -> Path:
@@ -90,14 +94,20 @@ def test_board_geometry() -> None:
     c = parse_board("chessboard:9x6:25")
     assert (c.squares_x, c.squares_y, c.inner_corners) == (10, 7, (9, 6))
     assert c.size_mm == (250.0, 175.0)
-    np.testing.assert_allclose(c.object_points()[[0, 1, 9]],
-                               [[0, 0, 0], [25, 0, 0], [0, 25, 0]])
+    np.testing.assert_allclose(c.object_points()[[0, 1, 9]], [[0, 0, 0], [25, 0, 0], [0, 25, 0]])
     img = b.image(2.0, margin_mm=5.0)
     assert img.shape == (420, 320) and img.dtype == np.uint8
 
 
-@pytest.mark.parametrize("spec", ["charuco:6x8:25:18", "charuco:5x7:30:22:DICT_6X6_250",
-                                  "chessboard:9x6:25", "chessboard:7x5:22.5"])
+@pytest.mark.parametrize(
+    "spec",
+    [
+        "charuco:6x8:25:18",
+        "charuco:5x7:30:22:DICT_6X6_250",
+        "chessboard:9x6:25",
+        "chessboard:7x5:22.5",
+    ],
+)
 def test_parse_board_round_trips(spec: str) -> None:
     board = parse_board(spec)
     assert parse_board(board.spec()) == board
@@ -108,21 +118,24 @@ def test_parse_board_default_dictionary() -> None:
     assert parse_board(default_board().spec()) == default_board()
 
 
-@pytest.mark.parametrize(("spec", "says"), [
-    ("", "unknown board kind"),
-    ("hexagon:3x3:1", "unknown board kind"),
-    ("charuco:6x8:25", "4 or 5 fields"),
-    ("charuco:6by8:25:18", "size like 6x8"),
-    ("charuco:6x8:-25:18", "positive"),
-    ("charuco:6x8:25:abc", "number of mm"),
-    ("charuco:6x8:25:30", "marker size"),
-    ("charuco:6x8:25:18:DICT_4X4_50", "palm marker"),
-    ("charuco:6x8:25:18:DICT_NOPE", "unknown ArUco dictionary"),
-    ("charuco:20x20:10:7:DICT_5X5_100", "has only 100"),
-    ("charuco:2x8:25:18", "at least 3x3"),
-    ("chessboard:2x6:25", "at least 3x3 inner corners"),
-    ("chessboard:9x6", "3 fields"),
-])
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [
+        ("", "unknown board kind"),
+        ("hexagon:3x3:1", "unknown board kind"),
+        ("charuco:6x8:25", "4 or 5 fields"),
+        ("charuco:6by8:25:18", "size like 6x8"),
+        ("charuco:6x8:-25:18", "positive"),
+        ("charuco:6x8:25:abc", "number of mm"),
+        ("charuco:6x8:25:30", "marker size"),
+        ("charuco:6x8:25:18:DICT_4X4_50", "palm marker"),
+        ("charuco:6x8:25:18:DICT_NOPE", "unknown ArUco dictionary"),
+        ("charuco:20x20:10:7:DICT_5X5_100", "has only 100"),
+        ("charuco:2x8:25:18", "at least 3x3"),
+        ("chessboard:2x6:25", "at least 3x3 inner corners"),
+        ("chessboard:9x6", "3 fields"),
+    ],
+)
 def test_parse_board_errors(spec: str, says: str) -> None:
     with pytest.raises(InputError, match=says) as err:
         parse_board(spec)
@@ -153,8 +166,9 @@ def test_rendered_corners_are_where_the_camera_projects_them(rng: np.random.Gene
 def test_board_found_on_a_textured_background(rng: np.random.Generator) -> None:
     board = default_board()
     T = board_poses(board, TRUE_CAMERA, rng, count=1)[0]
-    clutter = cv2.resize(rng.integers(0, 256, (12, 16), dtype=np.uint8), (640, 480),
-                         interpolation=cv2.INTER_NEAREST)  # blocks: strong false edges
+    clutter = cv2.resize(
+        rng.integers(0, 256, (12, 16), dtype=np.uint8), (640, 480), interpolation=cv2.INTER_NEAREST
+    )  # blocks: strong false edges
     img = render_board_view(board, TRUE_CAMERA, T, rng=rng, background=clutter)
     plain = render_board_view(board, TRUE_CAMERA, T, rng=rng)
     det = detect_board(img, board)
@@ -202,16 +216,19 @@ def test_synthetic_board_recovers_the_camera(views: list[tuple[str, np.ndarray]]
 def chessboard_views() -> list[tuple[str, np.ndarray]]:
     rng = np.random.default_rng(7)
     board = parse_board("chessboard:9x6:20")
-    return [(f"chess{i}.png", render_board_view(board, TRUE_CAMERA, T, rng=rng))
-            for i, T in enumerate(board_poses(board, TRUE_CAMERA, rng, count=2))]
+    return [
+        (f"chess{i}.png", render_board_view(board, TRUE_CAMERA, T, rng=rng))
+        for i, T in enumerate(board_poses(board, TRUE_CAMERA, rng, count=2))
+    ]
 
 
 def test_blurred_views_are_rejected(chessboard_views: list[tuple[str, np.ndarray]]) -> None:
     board = parse_board("chessboard:9x6:20")
     (n0, sharp), (_, other) = chessboard_views
-    measured = [(n0, measure_view(n0, sharp, board)),
-                ("blurred.png", measure_view("blurred.png", cv2.GaussianBlur(other, (0, 0), 2.5),
-                                             board))]
+    measured = [
+        (n0, measure_view(n0, sharp, board)),
+        ("blurred.png", measure_view("blurred.png", cv2.GaussianBlur(other, (0, 0), 2.5), board)),
+    ]
     kept, rejected = select_views(measured, board, ViewCriteria())
     assert [v.name for v in kept] == [n0]
     assert [r.name for r in rejected] == ["blurred.png"]
@@ -220,8 +237,9 @@ def test_blurred_views_are_rejected(chessboard_views: list[tuple[str, np.ndarray
     assert len(loose) == 2
 
 
-def test_duplicate_views_are_rejected(views: list[tuple[str, np.ndarray]],
-                                      rng: np.random.Generator) -> None:
+def test_duplicate_views_are_rejected(
+    views: list[tuple[str, np.ndarray]], rng: np.random.Generator
+) -> None:
     board = default_board()
     name, img = views[3]
     noisy = img.astype(float) + rng.normal(0, 1.0, img.shape)
@@ -240,8 +258,10 @@ def test_edge_width_grows_with_blur(chessboard_views: list[tuple[str, np.ndarray
     _, img = chessboard_views[0]
     det = detect_board(img, parse_board("chessboard:9x6:20"))
     assert det is not None
-    widths = [edge_width_px(cv2.GaussianBlur(img, (0, 0), s) if s else img, det.corners_px)
-              for s in (0, 1.0, 2.0, 3.0)]
+    widths = [
+        edge_width_px(cv2.GaussianBlur(img, (0, 0), s) if s else img, det.corners_px)
+        for s in (0, 1.0, 2.0, 3.0)
+    ]
     assert widths[0] < 3.0
     assert all(a < b for a, b in zip(widths, widths[1:], strict=False))
     # A Gaussian step edge of sigma s measures about 2.5 s.
@@ -259,8 +279,16 @@ def test_coverage_poor_when_the_board_stays_central() -> None:
     cov = image_coverage(central, (640, 480))
     assert cov.verdict == "poor"
     assert "too poor" in cov.message
-    assert set(cov.missing_zones) == {"top-left", "top", "top-right", "left", "right",
-                                      "bottom-left", "bottom", "bottom-right"}
+    assert set(cov.missing_zones) == {
+        "top-left",
+        "top",
+        "top-right",
+        "left",
+        "right",
+        "bottom-left",
+        "bottom",
+        "bottom-right",
+    }
     everywhere = np.stack(np.meshgrid(np.linspace(5, 635, 20), np.linspace(5, 475, 15)), -1)
     full = image_coverage([_fake_view("all", everywhere.reshape(-1, 2))], (640, 480))
     assert full.verdict == "good" and full.fraction == 1.0 and not full.missing_zones
@@ -273,12 +301,15 @@ def test_too_few_views_says_why(views: list[tuple[str, np.ndarray]]) -> None:
 
 
 def test_select_views_keeps_input_order_and_the_sharper_duplicate(
-        views: list[tuple[str, np.ndarray]]) -> None:
+    views: list[tuple[str, np.ndarray]],
+) -> None:
     board = default_board()
     _, img = views[0]
     soft = cv2.GaussianBlur(img, (0, 0), 1.0)
-    measured = [(n, measure_view(n, g, board)) for n, g in
-                [("soft.png", soft), views[1], ("sharp.png", img)]]
+    measured = [
+        (n, measure_view(n, g, board))
+        for n, g in [("soft.png", soft), views[1], ("sharp.png", img)]
+    ]
     kept, rejected = select_views(measured, board, ViewCriteria())
     assert [v.name for v in kept] == [views[1][0], "sharp.png"]
     assert [r.name for r in rejected] == ["soft.png"]
@@ -290,8 +321,12 @@ def test_live_selection_keeps_sharp_new_frames(views: list[tuple[str, np.ndarray
     blank = np.full((480, 640), 100, np.uint8)
     stream = []
     for i, (_, img) in enumerate(views[:6]):
-        stream += [(f"f{i}a", blank), (f"f{i}b", cv2.GaussianBlur(img, (0, 0), 3.0)),
-                   (f"f{i}c", img), (f"f{i}d", img)]
+        stream += [
+            (f"f{i}a", blank),
+            (f"f{i}b", cv2.GaussianBlur(img, (0, 0), 3.0)),
+            (f"f{i}c", img),
+            (f"f{i}d", img),
+        ]
     consumed: list[str] = []
 
     def frames():
@@ -374,7 +409,8 @@ def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
 
 
 def test_cli_writes_a_camera_file_the_tracker_loads(
-        views: list[tuple[str, np.ndarray]], tmp_path: Path, capsys) -> None:
+    views: list[tuple[str, np.ndarray]], tmp_path: Path, capsys
+) -> None:
     folder = write_views(tmp_path / "photos", views)
     out = tmp_path / "camera.yaml"
     code, text, _ = run_cli(["calibrate", "camera", str(folder), "--out", str(out)], capsys)
@@ -384,8 +420,9 @@ def test_cli_writes_a_camera_file_the_tracker_loads(
     assert (cam.width, cam.height) == (640, 480)
     assert abs(cam.fx / TRUE_CAMERA.fx - 1) < 0.01
 
-    code, text, _ = run_cli(["calibrate", "camera", str(folder), "--out", str(out), "--json"],
-                            capsys)
+    code, text, _ = run_cli(
+        ["calibrate", "camera", str(folder), "--out", str(out), "--json"], capsys
+    )
     report = json.loads(text)
     assert code == 0
     assert len(report["views"]) == len(views) and report["rejected"] == []
@@ -393,27 +430,37 @@ def test_cli_writes_a_camera_file_the_tracker_loads(
     np.testing.assert_allclose(report["distortion_coefficients"], load_camera(out).dist_coeffs)
 
 
-def test_cli_reports_rejected_views(views: list[tuple[str, np.ndarray]], tmp_path: Path,
-                                    capsys) -> None:
+def test_cli_reports_rejected_views(
+    views: list[tuple[str, np.ndarray]], tmp_path: Path, capsys
+) -> None:
     folder = write_views(tmp_path / "photos", [*views[:6], ("zz_again.png", views[2][1])])
-    code, text, _ = run_cli(["calibrate", "camera", str(folder), "--out",
-                             str(tmp_path / "c.yaml")], capsys)
+    code, text, _ = run_cli(
+        ["calibrate", "camera", str(folder), "--out", str(tmp_path / "c.yaml")], capsys
+    )
     assert code == 0
     assert "views: 6 used, 1 rejected (of 7)" in text
     assert ": near-duplicate of " in text
 
 
-@pytest.mark.parametrize(("make", "args", "says"), [
-    ("noise", [], "no ChArUco 6x8"),
-    ("views", ["--board", "charuco:7x9:25:18"], "do not match the printed board"),
-    ("corrupt", [], "not a readable image"),
-    ("views", ["--board", "charuco:6x8"], "accepted forms"),
-    ("views", ["--views", "5"], "live capture"),
-    ("none", [], "give photos of the board"),
-])
-def test_cli_bad_input_is_one_line_exit_2(make: str, args: list[str], says: str,
-                                          views: list[tuple[str, np.ndarray]],
-                                          tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize(
+    ("make", "args", "says"),
+    [
+        ("noise", [], "no ChArUco 6x8"),
+        ("views", ["--board", "charuco:7x9:25:18"], "do not match the printed board"),
+        ("corrupt", [], "not a readable image"),
+        ("views", ["--board", "charuco:6x8"], "accepted forms"),
+        ("views", ["--views", "5"], "live capture"),
+        ("none", [], "give photos of the board"),
+    ],
+)
+def test_cli_bad_input_is_one_line_exit_2(
+    make: str,
+    args: list[str],
+    says: str,
+    views: list[tuple[str, np.ndarray]],
+    tmp_path: Path,
+    capsys,
+) -> None:
     folder = tmp_path / "photos"
     if make == "views":
         write_views(folder, views[:3])
@@ -425,8 +472,7 @@ def test_cli_bad_input_is_one_line_exit_2(make: str, args: list[str], says: str,
         (folder / "broken.jpg").write_bytes(b"\xff\xd8\xff garbage")
     paths = [] if make == "none" else [str(folder)]
     out = tmp_path / "camera.yaml"
-    code, text, err = run_cli(["calibrate", "camera", *paths, "--out", str(out), *args],
-                              capsys)
+    code, text, err = run_cli(["calibrate", "camera", *paths, "--out", str(out), *args], capsys)
     assert code == 2
     assert says in err
     assert err.count("\n") == 1 and text == ""
@@ -447,15 +493,19 @@ class _NoCamera:
 def test_cli_without_a_camera(monkeypatch, tmp_path: Path, capsys) -> None:
     # No test opens a real device: the capture class is replaced by one that finds none.
     monkeypatch.setattr(cv2, "VideoCapture", _NoCamera)
-    code, text, err = run_cli(["calibrate", "camera", "--camera", "0", "--out",
-                               str(tmp_path / "c.yaml")], capsys)
+    code, text, err = run_cli(
+        ["calibrate", "camera", "--camera", "0", "--out", str(tmp_path / "c.yaml")], capsys
+    )
     assert code == 2
-    assert err == ("imageglove: error: camera 0 could not be opened; check it is connected "
-                   "and not in use, or calibrate from photos (IMAGES...)\n")
+    assert err == (
+        "imageglove: error: camera 0 could not be opened; check it is connected "
+        "and not in use, or calibrate from photos (IMAGES...)\n"
+    )
 
 
-def test_cli_live_capture_on_synthetic_frames(views: list[tuple[str, np.ndarray]],
-                                              monkeypatch, tmp_path: Path, capsys) -> None:
+def test_cli_live_capture_on_synthetic_frames(
+    views: list[tuple[str, np.ndarray]], monkeypatch, tmp_path: Path, capsys
+) -> None:
     frames = []
     for _, img in views:
         frames += [cv2.GaussianBlur(img, (0, 0), 3.0), img, img]  # blurred, new, duplicate
@@ -477,8 +527,10 @@ def test_cli_live_capture_on_synthetic_frames(views: list[tuple[str, np.ndarray]
 
     monkeypatch.setattr(cv2, "VideoCapture", FakeCamera)
     out = tmp_path / "c.yaml"
-    code, text, err = run_cli(["calibrate", "camera", "--camera", "1", "--views", "8",
-                               "--out", str(out), "--json"], capsys)
+    code, text, err = run_cli(
+        ["calibrate", "camera", "--camera", "1", "--views", "8", "--out", str(out), "--json"],
+        capsys,
+    )
     assert code == 0, err
     report = json.loads(text)
     assert [v["name"] for v in report["views"]] == [f"frame {3 * i + 1}" for i in range(8)]
@@ -491,8 +543,11 @@ def test_format_report_lists_outliers(views: list[tuple[str, np.ndarray]]) -> No
     kept, _ = select_views(measured, board, ViewCriteria())
     # Corrupt one view's corners by 3 px: its error must stand out.
     bad = kept[2]
-    shifted = Detection(bad.detection.corners_px + np.where(
-        np.arange(len(bad.detection.ids))[:, None] % 2 == 0, 3.0, -3.0), bad.detection.ids)
+    shifted = Detection(
+        bad.detection.corners_px
+        + np.where(np.arange(len(bad.detection.ids))[:, None] % 2 == 0, 3.0, -3.0),
+        bad.detection.ids,
+    )
     kept[2] = BoardView(bad.name, shifted, bad.edge_width_px)
     from imageglove.calibrate.camera import calibrate_views
 
@@ -516,9 +571,19 @@ def test_opencv_reference_photos(shared_data: Path, tmp_path: Path, capsys) -> N
     tol = ref["tolerances_used_by_opencv"]
     out = tmp_path / "camera.yaml"
     cx, cy = ref["pattern_inner_corners"]
-    code, text, err = run_cli(["calibrate", "camera", str(folder), "--board",
-                               f"chessboard:{cx}x{cy}:25", "--out", str(out), "--json"],
-                              capsys)
+    code, text, err = run_cli(
+        [
+            "calibrate",
+            "camera",
+            str(folder),
+            "--board",
+            f"chessboard:{cx}x{cy}:25",
+            "--out",
+            str(out),
+            "--json",
+        ],
+        capsys,
+    )
     assert code == 0, err
     report = json.loads(text)
     n_photos = len(image_files([folder]))
@@ -527,7 +592,10 @@ def test_opencv_reference_photos(shared_data: Path, tmp_path: Path, capsys) -> N
     assert report["image_size"] == ref["image_size"]
     assert abs(report["rms_px"] - ref["rms_px"]) <= tol["rms_abs"]
     cam = load_camera(out)
-    assert np.abs(cam.camera_matrix - np.array(ref["camera_matrix"])).sum() \
-        <= tol["camera_matrix_L1"]
-    assert np.abs(cam.dist_coeffs - np.array(ref["distortion_coefficients"])).sum() \
+    assert (
+        np.abs(cam.camera_matrix - np.array(ref["camera_matrix"])).sum() <= tol["camera_matrix_L1"]
+    )
+    assert (
+        np.abs(cam.dist_coeffs - np.array(ref["distortion_coefficients"])).sum()
         <= tol["distortion_L1"]
+    )

@@ -47,10 +47,12 @@ NEUTRAL = SceneOptions()
 CAL_FRAMES = 8
 
 
-def _render(name: str, scene: SceneOptions, *, frames: int, seed: int,
-            glove: GloveProfile | None = None) -> RenderedSequence:
-    return render_sequence(name, default_camera(), glove or default_glove(), frames=frames,
-                           seed=seed, scene=scene)
+def _render(
+    name: str, scene: SceneOptions, *, frames: int, seed: int, glove: GloveProfile | None = None
+) -> RenderedSequence:
+    return render_sequence(
+        name, default_camera(), glove or default_glove(), frames=frames, seed=seed, scene=scene
+    )
 
 
 @pytest.fixture(scope="module")
@@ -69,9 +71,13 @@ def _random_model(rng: np.random.Generator, space: str = "hs") -> ColorModel:
         a = rng.normal(size=(2, 2)) * 1e-2
         return ColorGaussian(rng.normal(size=2), a @ a.T + 1e-5 * np.eye(2))
 
-    return ColorModel(space, tuple(gaussian() for _ in range(5)),
-                      rng.uniform(5.0, 30.0, 5), tuple(gaussian() for _ in range(3)),
-                      min_value=float(rng.uniform(10, 80)))
+    return ColorModel(
+        space,
+        tuple(gaussian() for _ in range(5)),
+        rng.uniform(5.0, 30.0, 5),
+        tuple(gaussian() for _ in range(3)),
+        min_value=float(rng.uniform(10, 80)),
+    )
 
 
 # --------------------------------------------------------------------------- colour model
@@ -80,8 +86,7 @@ def _random_model(rng: np.random.Generator, space: str = "hs") -> ColorModel:
 @pytest.mark.parametrize("space", ["rg", "hs"])
 def test_scale_invariant_spaces_ignore_exposure(space: str, rng: np.random.Generator) -> None:
     rgb = rng.uniform(20, 120, size=(50, 3))
-    np.testing.assert_allclose(chromaticity(rgb, space), chromaticity(2.0 * rgb, space),
-                               atol=1e-12)
+    np.testing.assert_allclose(chromaticity(rgb, space), chromaticity(2.0 * rgb, space), atol=1e-12)
 
 
 def test_ab_space_matches_opencv_lab() -> None:
@@ -95,8 +100,9 @@ def test_unknown_space_is_an_input_error() -> None:
         chromaticity(np.zeros((1, 3)), "xyz")
 
 
-@pytest.mark.parametrize("cov", [[[1.0, 0.0], [0.0, -1.0]], [[1.0, 2.0], [2.0, 1.0]],
-                                 [[0.0, 0.0], [0.0, 0.0]]])
+@pytest.mark.parametrize(
+    "cov", [[[1.0, 0.0], [0.0, -1.0]], [[1.0, 2.0], [2.0, 1.0]], [[0.0, 0.0], [0.0, 0.0]]]
+)
 def test_gaussian_rejects_non_positive_definite(cov: list[list[float]]) -> None:
     with pytest.raises(InputError, match="positive definite"):
         ColorGaussian(np.zeros(2), np.array(cov))
@@ -133,8 +139,9 @@ def test_colors_toml_round_trip(space: str, rng: np.random.Generator) -> None:
     assert back.colors.space == space
     assert back.colors.min_value == model.min_value
     np.testing.assert_array_equal(back.colors.thresholds, model.thresholds)
-    for a, b in zip(back.colors.caps + back.colors.background,
-                    model.caps + model.background, strict=True):
+    for a, b in zip(
+        back.colors.caps + back.colors.background, model.caps + model.background, strict=True
+    ):
         np.testing.assert_array_equal(a.mean, b.mean)
         np.testing.assert_array_equal(a.covariance, b.covariance)
     assert len(back.colors.background) == len(model.background)
@@ -152,26 +159,50 @@ def _edit(text: str, old: str, new: str, count: int = 1) -> str:
     return text.replace(old, new, count)
 
 
-@pytest.mark.parametrize("edit, key", [
-    (lambda t: re.sub(r'space = "\w+"', 'space = "xyz"', t), "glove.toml.colors.space"),
-    (lambda t: re.sub(r"(\[colors\.caps\.index\]\nmean = )\[[^\]]*\]", r"\1[1.0]", t),
-     "glove.toml.colors.caps.index.mean"),
-    (lambda t: re.sub(r"(\[colors\.caps\.ring\]\nmean = [^\n]*\ncovariance = )[^\n]*",
-                      r"\1[[1.0, 0.0], [0.0, -2.0]]", t),
-     "glove.toml.colors.caps.ring.covariance"),
-    (lambda t: re.sub(r"(\[colors\.caps\.thumb\]\nmean = [^\n]*\ncovariance = )[^\n]*",
-                      r"\1[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]", t),
-     "glove.toml.colors.caps.thumb.covariance"),
-    (lambda t: re.sub(r"threshold = [^\n]*", "threshold = -3.0", t, count=1),
-     "glove.toml.colors.caps.thumb.threshold"),
-    (lambda t: t.split("[[colors.background]]")[0],
-     "glove.toml.colors: missing field 'background'"),
-    (lambda t: re.sub(r"(\[\[colors\.background\]\]\nmean = [^\n]*\ncovariance = )[^\n]*",
-                      r"\1[[1.0, 5.0], [5.0, 1.0]]", t, count=1),
-     "glove.toml.colors.background[0].covariance"),
-])
-def test_colors_validation_names_the_file_and_key(edit, key: str,
-                                                   rng: np.random.Generator) -> None:
+@pytest.mark.parametrize(
+    "edit, key",
+    [
+        (lambda t: re.sub(r'space = "\w+"', 'space = "xyz"', t), "glove.toml.colors.space"),
+        (
+            lambda t: re.sub(r"(\[colors\.caps\.index\]\nmean = )\[[^\]]*\]", r"\1[1.0]", t),
+            "glove.toml.colors.caps.index.mean",
+        ),
+        (
+            lambda t: re.sub(
+                r"(\[colors\.caps\.ring\]\nmean = [^\n]*\ncovariance = )[^\n]*",
+                r"\1[[1.0, 0.0], [0.0, -2.0]]",
+                t,
+            ),
+            "glove.toml.colors.caps.ring.covariance",
+        ),
+        (
+            lambda t: re.sub(
+                r"(\[colors\.caps\.thumb\]\nmean = [^\n]*\ncovariance = )[^\n]*",
+                r"\1[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]",
+                t,
+            ),
+            "glove.toml.colors.caps.thumb.covariance",
+        ),
+        (
+            lambda t: re.sub(r"threshold = [^\n]*", "threshold = -3.0", t, count=1),
+            "glove.toml.colors.caps.thumb.threshold",
+        ),
+        (
+            lambda t: t.split("[[colors.background]]")[0],
+            "glove.toml.colors: missing field 'background'",
+        ),
+        (
+            lambda t: re.sub(
+                r"(\[\[colors\.background\]\]\nmean = [^\n]*\ncovariance = )[^\n]*",
+                r"\1[[1.0, 5.0], [5.0, 1.0]]",
+                t,
+                count=1,
+            ),
+            "glove.toml.colors.background[0].covariance",
+        ),
+    ],
+)
+def test_colors_validation_names_the_file_and_key(edit, key: str, rng: np.random.Generator) -> None:
     text = glove_to_toml(with_colors(default_glove(), _random_model(rng)))
     with pytest.raises(InputError) as info:
         glove_from_toml(edit(text), "glove.toml")
@@ -200,7 +231,8 @@ def test_apply_gains_identity(rng: np.random.Generator) -> None:
 
 
 def test_calibration_under_warm_light_separates_the_caps(
-        warm_calibration_frames: RenderedSequence) -> None:
+    warm_calibration_frames: RenderedSequence,
+) -> None:
     cal = calibrate_colors(warm_calibration_frames.images, default_camera(), default_glove())
     assert len(cal.frames_used) >= CAL_FRAMES // 2  # the thumb crosses the marker later
     assert np.all(cal.pixel_counts > 200)
@@ -215,7 +247,8 @@ def test_calibration_under_warm_light_separates_the_caps(
 
 @pytest.mark.slow
 def test_calibrated_profile_tracks_under_warm_light(
-        warm_calibration_frames: RenderedSequence, tmp_path: Path) -> None:
+    warm_calibration_frames: RenderedSequence, tmp_path: Path
+) -> None:
     camera, glove = default_camera(), default_glove()
     test_seq = _render("open", WARM, frames=30, seed=5)
     nominal = _track(test_seq, glove)
@@ -226,29 +259,34 @@ def test_calibrated_profile_tracks_under_warm_light(
     learned = _track(test_seq, load_glove(tmp_path / "glove.toml"))
     baseline = _track(_render("open", NEUTRAL, frames=30, seed=5), glove)
     assert learned["tracked_fraction"] >= 0.95
-    assert (learned["fingertip_error_mm_median"]
-            <= baseline["fingertip_error_mm_median"] + 1.0)
+    assert learned["fingertip_error_mm_median"] <= baseline["fingertip_error_mm_median"] + 1.0
 
 
 @pytest.mark.slow
 def test_calibration_under_neutral_light_does_no_harm() -> None:
     camera, glove = default_camera(), default_glove()
-    cal = calibrate_colors(_render("free", NEUTRAL, frames=CAL_FRAMES, seed=11).images,
-                           camera, glove)
+    cal = calibrate_colors(
+        _render("free", NEUTRAL, frames=CAL_FRAMES, seed=11).images, camera, glove
+    )
     test_seq = _render("open", NEUTRAL, frames=30, seed=5)
     nominal = _track(test_seq, glove)
     learned = _track(test_seq, with_colors(glove, cal.model))
     assert learned["tracked_fraction"] >= nominal["tracked_fraction"] - 0.01
-    assert (learned["fingertip_error_mm_median"]
-            <= nominal["fingertip_error_mm_median"] + 0.5)
+    assert learned["fingertip_error_mm_median"] <= nominal["fingertip_error_mm_median"] + 0.5
 
 
 def test_caps_too_alike_are_warned_about() -> None:
     glove = default_glove()
     colors = glove.cap_colors_rgb.copy()
     colors[3] = colors[1] + np.array([0, 3, 0], dtype=np.uint8)  # ring nearly the index's red
-    alike = GloveProfile(glove.hand, glove.marker, colors, glove.hand_length_mm,
-                         glove.palm_size_mm, glove.wrist_palm_mm)
+    alike = GloveProfile(
+        glove.hand,
+        glove.marker,
+        colors,
+        glove.hand_length_mm,
+        glove.palm_size_mm,
+        glove.wrist_palm_mm,
+    )
     seq = _render("open", NEUTRAL, frames=4, seed=3, glove=alike)
     cal = calibrate_colors(seq.images, default_camera(), alike)
     alike_warnings = [w for w in cal.warnings if "too alike" in w]
@@ -267,8 +305,7 @@ def test_wrong_frame_size_is_an_input_error() -> None:
         calibrate_colors([np.zeros((10, 10, 3), np.uint8)], default_camera(), default_glove())
 
 
-def test_frames_without_caps_are_an_input_error(
-        warm_calibration_frames: RenderedSequence) -> None:
+def test_frames_without_caps_are_an_input_error(warm_calibration_frames: RenderedSequence) -> None:
     grey = warm_calibration_frames.images[0].copy()
     hsv = cv2.cvtColor(grey, cv2.COLOR_BGR2HSV)
     hsv[..., 1] //= 4  # every cap washed out to grey
@@ -288,14 +325,27 @@ def _write_frames(seq: RenderedSequence, folder: Path) -> Path:
 
 
 def test_cli_writes_the_model_and_keeps_a_backup(
-        warm_calibration_frames: RenderedSequence, tmp_path: Path,
-        capsys: pytest.CaptureFixture[str]) -> None:
+    warm_calibration_frames: RenderedSequence, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     frames = _write_frames(warm_calibration_frames, tmp_path / "frames")
     glove_path = tmp_path / "glove.toml"
     save_glove(default_glove(), glove_path)
     before = glove_path.read_text()
-    assert main(["calibrate", "colors", str(frames), "--glove", str(glove_path),
-                 "--frames", "4", "--json"]) == 0
+    assert (
+        main(
+            [
+                "calibrate",
+                "colors",
+                str(frames),
+                "--glove",
+                str(glove_path),
+                "--frames",
+                "4",
+                "--json",
+            ]
+        )
+        == 0
+    )
     rep = json.loads(capsys.readouterr().out)
     assert rep["space"] in COLOR_SPACES
     assert len(rep["frames_used"]) == 4
@@ -306,8 +356,9 @@ def test_cli_writes_the_model_and_keeps_a_backup(
     assert learned.colors is not None and learned.colors.space == rep["space"]
 
 
-def test_cli_text_report_and_out(warm_calibration_frames: RenderedSequence, tmp_path: Path,
-                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_text_report_and_out(
+    warm_calibration_frames: RenderedSequence, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     files = []
     for i, img in enumerate(warm_calibration_frames.images[:3]):
         files.append(tmp_path / f"f{i}.png")
@@ -315,8 +366,12 @@ def test_cli_text_report_and_out(warm_calibration_frames: RenderedSequence, tmp_
     glove_path = tmp_path / "glove.toml"
     save_glove(default_glove(), glove_path)
     out = tmp_path / "calibrated.toml"
-    assert main(["calibrate", "colors", *map(str, files), "--glove", str(glove_path),
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            ["calibrate", "colors", *map(str, files), "--glove", str(glove_path), "--out", str(out)]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "chosen" in text and "ring" in text and str(out) in text
     assert load_glove(out).colors is not None
@@ -325,8 +380,9 @@ def test_cli_text_report_and_out(warm_calibration_frames: RenderedSequence, tmp_
 
 
 @pytest.mark.parametrize("case", ["corrupt", "no_marker", "missing"])
-def test_cli_bad_input_is_one_line_and_exit_2(case: str, tmp_path: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_bad_input_is_one_line_and_exit_2(
+    case: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     glove_path = tmp_path / "glove.toml"
     save_glove(default_glove(), glove_path)
     img = tmp_path / "frame.png"

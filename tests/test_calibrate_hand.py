@@ -42,21 +42,31 @@ FIST_FRAMES = 60
 
 
 def _frames(seq) -> list[Frame]:
-    return [Frame(k, float(t), im) for k, (im, t) in
-            enumerate(zip(seq.images, seq.timestamps_s, strict=True))]
+    return [
+        Frame(k, float(t), im)
+        for k, (im, t) in enumerate(zip(seq.images, seq.timestamps_s, strict=True))
+    ]
 
 
-def _perturbed(glove: GloveProfile, delta_mm: dict[str, tuple[float, float, float]]
-               ) -> GloveProfile:
-    digits = tuple(replace(d, lengths_mm=d.lengths_mm + np.array(delta_mm.get(d.name, (0, 0, 0))))
-                   for d in glove.hand.digits)
+def _perturbed(
+    glove: GloveProfile, delta_mm: dict[str, tuple[float, float, float]]
+) -> GloveProfile:
+    digits = tuple(
+        replace(d, lengths_mm=d.lengths_mm + np.array(delta_mm.get(d.name, (0, 0, 0))))
+        for d in glove.hand.digits
+    )
     return replace(glove, hand=HandModel(glove.handedness, digits))
 
 
 #: Per-digit departures from the Buchholz ratios (mm): each digit longer or shorter than
 #: the global scale says, not in proportion to its links.
-PERTURBATION = {"thumb": (3.0, 2.0, 0.0), "index": (-4.0, -1.0, 0.0), "middle": (4.0, 2.0, 1.0),
-                "ring": (0.0, -3.0, -2.0), "little": (-3.0, -2.0, 0.0)}
+PERTURBATION = {
+    "thumb": (3.0, 2.0, 0.0),
+    "index": (-4.0, -1.0, 0.0),
+    "middle": (4.0, 2.0, 1.0),
+    "ring": (0.0, -3.0, -2.0),
+    "little": (-3.0, -2.0, 0.0),
+}
 
 TRUTHS = {
     "small": default_glove("right", 185.0 * 0.85),
@@ -69,8 +79,9 @@ TRUTHS = {
 def calibrations() -> dict[str, tuple[HandCalibration, HandObservations]]:
     out = {}
     for k, (name, truth) in enumerate(TRUTHS.items()):
-        seq = render_sequence(MotionName.CALIBRATION.value, CAMERA, truth, frames=CAL_FRAMES,
-                              seed=10 + k, fps=CAL_FPS)
+        seq = render_sequence(
+            MotionName.CALIBRATION.value, CAMERA, truth, frames=CAL_FRAMES, seed=10 + k, fps=CAL_FPS
+        )
         obs = observe(_frames(seq), CAMERA, START)
         out[name] = (calibrate_hand(obs, CAMERA, START), obs)
     return out
@@ -99,21 +110,25 @@ def test_mirrored_glove_is_the_other_hand() -> None:
     assert left.handedness == "left"
     ref = default_glove("left", 185.0)
     angles = np.radians(np.tile([10.0, 20.0, 30.0, 20.0], (5, 1)))
-    np.testing.assert_allclose(left.hand.tips_palm(angles), ref.hand.tips_palm(angles),
-                               atol=1e-6)
+    np.testing.assert_allclose(left.hand.tips_palm(angles), ref.hand.tips_palm(angles), atol=1e-6)
     back = mirrored_glove(left)
-    np.testing.assert_allclose(back.hand.tips_palm(angles), START.hand.tips_palm(angles),
-                               atol=1e-9)
+    np.testing.assert_allclose(back.hand.tips_palm(angles), START.hand.tips_palm(angles), atol=1e-9)
 
 
 def test_calibration_motion_holds_shapes_on_the_couplings() -> None:
-    m = make_motion(MotionName.CALIBRATION, START, n_frames=CAL_FRAMES, fps=CAL_FPS,
-                    rng=np.random.default_rng(0))
+    m = make_motion(
+        MotionName.CALIBRATION,
+        START,
+        n_frames=CAL_FRAMES,
+        fps=CAL_FPS,
+        rng=np.random.default_rng(0),
+    )
     for i, digit in enumerate(START.hand.digits):
-        np.testing.assert_allclose(m.angles_rad[:, i],
-                                   digit.clamp(digit.coupled_angles(m.angles_rad[:, i, 2],
-                                                                    m.angles_rad[:, i, 0])),
-                                   atol=1e-9)
+        np.testing.assert_allclose(
+            m.angles_rad[:, i],
+            digit.clamp(digit.coupled_angles(m.angles_rad[:, i, 2], m.angles_rad[:, i, 0])),
+            atol=1e-9,
+        )
     still = np.all(np.abs(np.diff(m.angles_rad, axis=0)) < np.radians(0.05), axis=(1, 2))
     assert still.sum() >= 100  # the held shapes: twelve of about a second each
     # runs of still frames: twelve holds of 0.8 s or more
@@ -126,8 +141,10 @@ def test_calibration_motion_holds_shapes_on_the_couplings() -> None:
 
 
 def test_no_marker_is_refused() -> None:
-    blank = [Frame(k, k / 30.0, np.full((CAMERA.height, CAMERA.width, 3), 90, np.uint8))
-             for k in range(5)]
+    blank = [
+        Frame(k, k / 30.0, np.full((CAMERA.height, CAMERA.width, 3), 90, np.uint8))
+        for k in range(5)
+    ]
     obs = observe(blank, CAMERA, START)
     assert obs.marker_frames == 0
     with pytest.raises(InputError, match="marker .* is in none of the 5 frames"):
@@ -158,15 +175,33 @@ def test_cli_refuses_a_corrupt_recording(tmp_path: Path, capsys) -> None:
     bad.write_bytes(b"not a video")
     glove = tmp_path / "glove.toml"
     save_glove(START, glove)
-    code = main(["calibrate", "hand", str(bad), "--glove", str(glove),
-                 "--out", str(tmp_path / "fitted.toml")])
+    code = main(
+        [
+            "calibrate",
+            "hand",
+            str(bad),
+            "--glove",
+            str(glove),
+            "--out",
+            str(tmp_path / "fitted.toml"),
+        ]
+    )
     _one_line_error(code, capsys.readouterr().err, "cannot open this video")
     assert not (tmp_path / "fitted.toml").exists()
 
 
 def test_cli_refuses_a_missing_profile(tmp_path: Path, capsys) -> None:
-    code = main(["calibrate", "hand", str(tmp_path), "--glove", str(tmp_path / "none.toml"),
-                 "--out", str(tmp_path / "fitted.toml")])
+    code = main(
+        [
+            "calibrate",
+            "hand",
+            str(tmp_path),
+            "--glove",
+            str(tmp_path / "none.toml"),
+            "--out",
+            str(tmp_path / "fitted.toml"),
+        ]
+    )
     _one_line_error(code, capsys.readouterr().err, "glove profile not found")
 
 
@@ -175,8 +210,12 @@ def test_cli_refuses_a_missing_profile(tmp_path: Path, capsys) -> None:
 
 def test_holds_are_found_without_a_model(rng) -> None:
     # a cap fixed in the palm frame seen from a rocking palm: one hold; then it moves
-    R = np.stack([cv2.Rodrigues(np.array([0.0, a, 0.0]))[0]
-                  for a in np.radians(10.0 * np.sin(np.linspace(0, 6, 30)))])
+    R = np.stack(
+        [
+            cv2.Rodrigues(np.array([0.0, a, 0.0]))[0]
+            for a in np.radians(10.0 * np.sin(np.linspace(0, 6, 30)))
+        ]
+    )
     C = np.einsum("fji,j->fi", R, np.array([0.0, 0.0, -450.0]))  # camera centre, palm frame
     # still for 1.5 s, then moving along the digit (3 mm a frame)
     k = np.arange(30)[:, None]
@@ -187,8 +226,17 @@ def test_holds_are_found_without_a_model(rng) -> None:
     Cs, es = np.repeat(C[:, None], 5, axis=1), np.repeat(e[:, None], 5, axis=1)
     seen = np.zeros((30, 5), bool)
     seen[:, 1] = True
-    holds = find_holds(Cs, es, np.full(30, 450.0), np.arange(30) / 10.0, seen,
-                       focal_px=600.0, tolerance_px=0.7, min_duration_s=0.4, min_frames=3)
+    holds = find_holds(
+        Cs,
+        es,
+        np.full(30, 450.0),
+        np.arange(30) / 10.0,
+        seen,
+        focal_px=600.0,
+        tolerance_px=0.7,
+        min_duration_s=0.4,
+        min_frames=3,
+    )
     assert len(holds) == 1
     d, frames, p = holds[0]
     assert d == 1 and frames[0] == 0 and frames[-1] in (14, 15)
@@ -207,26 +255,36 @@ def test_options_are_validated() -> None:
 def test_recovers_the_link_lengths(calibrations, name: str) -> None:
     result, _ = calibrations[name]
     truth = TRUTHS[name]
-    errors = np.array([d.lengths_mm - t.lengths_mm
-                       for d, t in zip(result.digits, truth.hand.digits, strict=True)])
-    base_errors = np.array([np.linalg.norm(d.base_mm - t.T_palm_base[:3, 3])
-                            for d, t in zip(result.digits, truth.hand.digits, strict=True)])
-    print(f"\n{name}: size {result.scale:.3f}, rms {result.rms_px:.3f} px, holds "
-          f"{result.holds}; length errors (mm) by digit\n{np.round(errors, 2)}\n"
-          f"base errors (mm) {np.round(base_errors, 2)}; models "
-          f"{[d.model.value for d in result.digits]}")
+    errors = np.array(
+        [d.lengths_mm - t.lengths_mm for d, t in zip(result.digits, truth.hand.digits, strict=True)]
+    )
+    base_errors = np.array(
+        [
+            np.linalg.norm(d.base_mm - t.T_palm_base[:3, 3])
+            for d, t in zip(result.digits, truth.hand.digits, strict=True)
+        ]
+    )
+    print(
+        f"\n{name}: size {result.scale:.3f}, rms {result.rms_px:.3f} px, holds "
+        f"{result.holds}; length errors (mm) by digit\n{np.round(errors, 2)}\n"
+        f"base errors (mm) {np.round(base_errors, 2)}; models "
+        f"{[d.model.value for d in result.digits]}"
+    )
     assert result.converged
     assert result.rms_px < 0.5
     assert all(d.holds >= 10 for d in result.digits)  # every shape held, nearly
     assert '"rms_px"' in json.dumps(result.report())
-    assert np.abs(errors).max() < 3.0, dict(zip(DIGITS, errors.round(2).tolist(),
-                                                strict=True))
+    assert np.abs(errors).max() < 3.0, dict(zip(DIGITS, errors.round(2).tolist(), strict=True))
     assert base_errors.max() < 3.0
     # uniform scale alone would miss the perturbed digits by up to 5 mm
     if name == "perturbed":
         uniform = scaled_glove(START, result.scale)
-        miss = np.array([u.lengths_mm - t.lengths_mm for u, t in
-                         zip(uniform.hand.digits, truth.hand.digits, strict=True)])
+        miss = np.array(
+            [
+                u.lengths_mm - t.lengths_mm
+                for u, t in zip(uniform.hand.digits, truth.hand.digits, strict=True)
+            ]
+        )
         assert np.abs(miss).max() > 3.5
 
 
@@ -237,8 +295,10 @@ def test_calibrated_profile_tracks_better(calibrations, name: str) -> None:
     truth = TRUTHS[name]
     before = _fist_error(truth, START)
     after = _fist_error(truth, result.glove)
-    print(f"\n{name}: fist fingertip error median/p95 before {before[0]:.2f}/{before[1]:.2f} "
-          f"mm, after {after[0]:.2f}/{after[1]:.2f} mm")
+    print(
+        f"\n{name}: fist fingertip error median/p95 before {before[0]:.2f}/{before[1]:.2f} "
+        f"mm, after {after[0]:.2f}/{after[1]:.2f} mm"
+    )
     assert before[0] > 8.0
     assert after[0] < 1.5 and after[0] < 0.1 * before[0]
     # the p95 sits on a knife's edge: even the true profile scaled by 1.005 (0.4 mm on a
@@ -264,8 +324,19 @@ def test_cli_writes_a_profile_the_tracker_uses(tmp_path: Path, capsys) -> None:
         cv2.imwrite(str(folder / f"{k:05d}.png"), img)
     start, out = tmp_path / "glove.toml", tmp_path / "fitted.toml"
     save_glove(START, start)
-    code = main(["calibrate", "hand", str(folder), "--glove", str(start), "--out", str(out),
-                 "--fps", str(CAL_FPS)])
+    code = main(
+        [
+            "calibrate",
+            "hand",
+            str(folder),
+            "--glove",
+            str(start),
+            "--out",
+            str(out),
+            "--fps",
+            str(CAL_FPS),
+        ]
+    )
     text = capsys.readouterr().out
     assert code == 0, text
     assert "px RMS" in text and f"wrote {out}" in text

@@ -11,7 +11,10 @@ from imageglove.errors import InputError
 
 DISTORTED = CameraModel(
     np.array([[612.0, 0.0, 322.4], [0.0, 615.5, 241.8], [0.0, 0.0, 1.0]]),
-    np.array([-0.21, 0.08, 0.0012, -0.0007, -0.01]), 640, 480)
+    np.array([-0.21, 0.08, 0.0012, -0.0007, -0.01]),
+    640,
+    480,
+)
 
 
 def random_points(rng: np.random.Generator, n: int = 200) -> np.ndarray:
@@ -24,14 +27,16 @@ def random_points(rng: np.random.Generator, n: int = 200) -> np.ndarray:
 @pytest.mark.parametrize("camera", [default_camera(), DISTORTED], ids=["ideal", "distorted"])
 def test_project_matches_opencv(camera: CameraModel, rng: np.random.Generator) -> None:
     p = random_points(rng)
-    expected, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), camera.camera_matrix,
-                                    camera.dist_coeffs)
+    expected, _ = cv2.projectPoints(
+        p, np.zeros(3), np.zeros(3), camera.camera_matrix, camera.dist_coeffs
+    )
     np.testing.assert_allclose(camera.project(p), expected.reshape(-1, 2), atol=1e-9)
 
 
 @pytest.mark.parametrize("camera", [default_camera(), DISTORTED], ids=["ideal", "distorted"])
-def test_ray_through_projection_hits_the_point(camera: CameraModel,
-                                               rng: np.random.Generator) -> None:
+def test_ray_through_projection_hits_the_point(
+    camera: CameraModel, rng: np.random.Generator
+) -> None:
     p = random_points(rng)
     rays = camera.pixel_to_ray(camera.project(p))
     np.testing.assert_allclose(np.linalg.norm(rays, axis=1), 1.0, atol=1e-12)
@@ -76,26 +81,33 @@ def test_loads_a_file_written_by_opencv_calibration_tools(tmp_path) -> None:
     # the layout of OpenCV's samples/cpp/calibration.cpp output, extra fields included
     path = tmp_path / "out_camera_data.yml"
     path.write_text(
-        "%YAML:1.0\n---\ncalibration_time: \"Thu Jan  1 00:00:00 2009\"\n"
+        '%YAML:1.0\n---\ncalibration_time: "Thu Jan  1 00:00:00 2009"\n'
         "nr_of_frames: 13\nimage_width: 640\nimage_height: 480\nboard_width: 9\n"
         "board_height: 6\nsquare_size: 1.\nflags: 0\ncamera_matrix: !!opencv-matrix\n"
         "   rows: 3\n   cols: 3\n   dt: d\n"
         "   data: [ 5.3e+02, 0., 3.4e+02, 0., 5.3e+02, 2.3e+02, 0., 0., 1. ]\n"
         "distortion_coefficients: !!opencv-matrix\n   rows: 5\n   cols: 1\n   dt: d\n"
-        "   data: [ -0.28, 0.07, 0.001, -0.0002, 0.1 ]\navg_reprojection_error: 0.39\n")
+        "   data: [ -0.28, 0.07, 0.001, -0.0002, 0.1 ]\navg_reprojection_error: 0.39\n"
+    )
     cam = load_camera(path)
     assert cam.fx == 530.0 and cam.dist_coeffs.shape == (5,)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("%YAML:1.0\n---\nimage_width: 640\n", "missing field 'camera_matrix'"),
-    ("this is not yaml: [", "not a readable"),
-    ("%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n"
-     "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
-     "   data: [ -5., 0., 320., 0., 500., 240., 0., 0., 1. ]\n"
-     "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
-     "   data: [ 0., 0., 0., 0., 0. ]\n", "focal lengths must be positive"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("%YAML:1.0\n---\nimage_width: 640\n", "missing field 'camera_matrix'"),
+        ("this is not yaml: [", "not a readable"),
+        (
+            "%YAML:1.0\n---\nimage_width: 640\nimage_height: 480\n"
+            "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+            "   data: [ -5., 0., 320., 0., 500., 240., 0., 0., 1. ]\n"
+            "distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n"
+            "   data: [ 0., 0., 0., 0., 0. ]\n",
+            "focal lengths must be positive",
+        ),
+    ],
+)
 def test_bad_camera_files_say_what_is_wrong(tmp_path, text: str, message: str) -> None:
     path = tmp_path / "cam.yaml"
     path.write_text(text)

@@ -38,9 +38,21 @@ def test_render_writes_everything_it_promises(rendered: Path) -> None:
 
 def test_render_track_score_round_trip(rendered: Path, tmp_path: Path, capsys) -> None:
     poses = tmp_path / "poses.jsonl"
-    code, out, _ = run(["track", str(rendered / "frames"), "--calibration",
-                        str(rendered / "camera.yaml"), "--glove", str(rendered / "glove.toml"),
-                        "--out", str(poses), "--video", str(tmp_path / "a.mp4")], capsys)
+    code, out, _ = run(
+        [
+            "track",
+            str(rendered / "frames"),
+            "--calibration",
+            str(rendered / "camera.yaml"),
+            "--glove",
+            str(rendered / "glove.toml"),
+            "--out",
+            str(poses),
+            "--video",
+            str(tmp_path / "a.mp4"),
+        ],
+        capsys,
+    )
     assert code == 0 and "tracked 8 frames" in out
     assert (tmp_path / "a.mp4").stat().st_size > 0
     code, out, _ = run(["score", str(poses), str(rendered / "truth.jsonl"), "--json"], capsys)
@@ -54,33 +66,46 @@ def test_render_track_score_round_trip(rendered: Path, tmp_path: Path, capsys) -
 
 
 def test_track_reads_a_video_file(rendered: Path, tmp_path: Path, capsys) -> None:
-    code, out, _ = run(["track", str(rendered / "video.mp4"), "--out",
-                        str(tmp_path / "p.jsonl")], capsys)
+    code, out, _ = run(
+        ["track", str(rendered / "video.mp4"), "--out", str(tmp_path / "p.jsonl")], capsys
+    )
     assert code == 0 and len(read_pose_stream(tmp_path / "p.jsonl")) == 8
 
 
 def test_glove_init_and_check(tmp_path: Path, capsys) -> None:
     path = tmp_path / "glove.toml"
-    code, out, _ = run(["glove", "init", "--hand", "left", "--hand-length-mm", "170",
-                        "--out", str(path)], capsys)
+    code, out, _ = run(
+        ["glove", "init", "--hand", "left", "--hand-length-mm", "170", "--out", str(path)], capsys
+    )
     assert code == 0 and path.is_file()
     code, out, _ = run(["glove", "check", str(path)], capsys)
     assert code == 0 and "left hand, 170 mm" in out
 
 
 def test_bench_json_has_the_promised_summary(capsys) -> None:
-    code, out, _ = run(["bench", "--json", "--frames", "4", "--conditions", "still", "sweep"],
-                       capsys)
+    code, out, _ = run(
+        ["bench", "--json", "--frames", "4", "--conditions", "still", "sweep"], capsys
+    )
     assert code == 0
     report = json.loads(out)
     assert set(report["summary"]) == {"thesis", "full"}
     for method, s in report["summary"].items():
-        for key in ("fingertip_error_mm_median", "fingertip_error_mm_p95",
-                    "joint_error_deg_median", "joint_error_deg_p95",
-                    "palm_rotation_error_deg_median", "palm_translation_error_mm_median",
-                    "tracked_fraction", "ms_per_frame_median", "abduction_error_deg_median",
-                    "thumb_error_deg_median", "jitter_mm_std", "lag_frames",
-                    "hidden_flagged_fraction", "palm_available_fraction_partly_covered"):
+        for key in (
+            "fingertip_error_mm_median",
+            "fingertip_error_mm_p95",
+            "joint_error_deg_median",
+            "joint_error_deg_p95",
+            "palm_rotation_error_deg_median",
+            "palm_translation_error_mm_median",
+            "tracked_fraction",
+            "ms_per_frame_median",
+            "abduction_error_deg_median",
+            "thumb_error_deg_median",
+            "jitter_mm_std",
+            "lag_frames",
+            "hidden_flagged_fraction",
+            "palm_available_fraction_partly_covered",
+        ):
             assert key in s, (method, key)
         assert set(s["conditions"]) == {"still", "sweep"}
     assert set(report["experiments"]) == {"fist", "scissors", "open", "free"}
@@ -96,8 +121,9 @@ def _one_line_error(code: int, err: str, *needles: str) -> None:
 
 
 def test_missing_input(tmp_path: Path, capsys) -> None:
-    code, _, err = run(["track", str(tmp_path / "nope.mp4"), "--out",
-                        str(tmp_path / "p.jsonl")], capsys)
+    code, _, err = run(
+        ["track", str(tmp_path / "nope.mp4"), "--out", str(tmp_path / "p.jsonl")], capsys
+    )
     _one_line_error(code, err, "nope.mp4", "no such video file or image folder")
 
 
@@ -108,14 +134,15 @@ def test_corrupt_video(tmp_path: Path, capsys) -> None:
     _one_line_error(code, err, "bad.mp4")
 
 
-def test_corrupt_image_keeps_the_frames_before_it(rendered: Path, tmp_path: Path,
-                                                  capsys) -> None:
+def test_corrupt_image_keeps_the_frames_before_it(rendered: Path, tmp_path: Path, capsys) -> None:
     frames = tmp_path / "frames"
     shutil.copytree(rendered / "frames", frames)
     (frames / "000005.png").write_bytes(b"not a png")
     poses = tmp_path / "p.jsonl"
-    code, _, err = run(["track", str(frames), "--calibration", str(rendered / "camera.yaml"),
-                        "--out", str(poses)], capsys)
+    code, _, err = run(
+        ["track", str(frames), "--calibration", str(rendered / "camera.yaml"), "--out", str(poses)],
+        capsys,
+    )
     _one_line_error(code, err, "000005.png", "corrupt")
     assert len(read_pose_stream(poses)) == 5  # frames 0-4 were written and stay valid
 
@@ -132,16 +159,27 @@ def test_frame_of_the_wrong_size(rendered: Path, tmp_path: Path, capsys) -> None
     assert len(read_pose_stream(poses)) == 1
 
 
-@pytest.mark.parametrize("content, needle", [
-    ("%YAML:1.0\n---\nimage_width: 640\n", "missing field 'camera_matrix'"),
-    ("garbage: [", "not a readable"),
-])
-def test_bad_camera_file(rendered: Path, tmp_path: Path, capsys, content: str,
-                         needle: str) -> None:
+@pytest.mark.parametrize(
+    "content, needle",
+    [
+        ("%YAML:1.0\n---\nimage_width: 640\n", "missing field 'camera_matrix'"),
+        ("garbage: [", "not a readable"),
+    ],
+)
+def test_bad_camera_file(rendered: Path, tmp_path: Path, capsys, content: str, needle: str) -> None:
     cam = tmp_path / "cam.yaml"
     cam.write_text(content)
-    code, _, err = run(["track", str(rendered / "frames"), "--calibration", str(cam), "--out",
-                        str(tmp_path / "p.jsonl")], capsys)
+    code, _, err = run(
+        [
+            "track",
+            str(rendered / "frames"),
+            "--calibration",
+            str(cam),
+            "--out",
+            str(tmp_path / "p.jsonl"),
+        ],
+        capsys,
+    )
     _one_line_error(code, err, "cam.yaml", needle)
 
 
@@ -149,18 +187,32 @@ def test_bad_glove_profile(rendered: Path, tmp_path: Path, capsys) -> None:
     text = (rendered / "glove.toml").read_text().replace('"DICT_4X4_50"', '"DICT_NOPE"')
     glove = tmp_path / "glove.toml"
     glove.write_text(text)
-    code, _, err = run(["track", str(rendered / "frames"), "--glove", str(glove), "--out",
-                        str(tmp_path / "p.jsonl")], capsys)
+    code, _, err = run(
+        [
+            "track",
+            str(rendered / "frames"),
+            "--glove",
+            str(glove),
+            "--out",
+            str(tmp_path / "p.jsonl"),
+        ],
+        capsys,
+    )
     _one_line_error(code, err, "glove.toml", "unknown marker dictionary 'DICT_NOPE'")
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["render", "wave", "--out", "x"], "invalid choice: 'wave'"),
-    (["render", "fist", "--out", "x", "--frames", "0"], "must be positive"),
-    (["glove", "init", "--hand", "right", "--hand-length-mm", "-3", "--out", "g.toml"],
-     "must be a positive number"),
-    (["bench", "--frames", "many"], "expected a whole number"),
-])
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["render", "wave", "--out", "x"], "invalid choice: 'wave'"),
+        (["render", "fist", "--out", "x", "--frames", "0"], "must be positive"),
+        (
+            ["glove", "init", "--hand", "right", "--hand-length-mm", "-3", "--out", "g.toml"],
+            "must be a positive number",
+        ),
+        (["bench", "--frames", "many"], "expected a whole number"),
+    ],
+)
 def test_bad_arguments_get_one_line(args: list[str], needle: str, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         main(args)
@@ -168,19 +220,35 @@ def test_bad_arguments_get_one_line(args: list[str], needle: str, capsys) -> Non
 
 
 def test_impossible_hand_length(tmp_path: Path, capsys) -> None:
-    code, _, err = run(["glove", "init", "--hand", "right", "--hand-length-mm", "900",
-                        "--out", str(tmp_path / "g.toml")], capsys)
+    code, _, err = run(
+        [
+            "glove",
+            "init",
+            "--hand",
+            "right",
+            "--hand-length-mm",
+            "900",
+            "--out",
+            str(tmp_path / "g.toml"),
+        ],
+        capsys,
+    )
     _one_line_error(code, err, "hand length must be between 100 and 300 mm")
 
 
 def test_console_script_entry_point() -> None:
-    out = subprocess.run([sys.executable, "-m", "imageglove.cli", "--version"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "imageglove.cli", "--version"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert out.stdout.startswith("imageglove ")
 
 
-def test_score_rejects_streams_without_common_frames(tmp_path: Path, rendered: Path,
-                                                     capsys) -> None:
+def test_score_rejects_streams_without_common_frames(
+    tmp_path: Path, rendered: Path, capsys
+) -> None:
     truth = rendered / "truth.jsonl"
     lines = truth.read_text().splitlines()
     shifted = []

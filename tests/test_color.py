@@ -22,12 +22,26 @@ from imageglove.glove import default_glove
 CAPS_RGB = default_glove().cap_colors_rgb  # thesis colours, DIGITS order
 W, H = 640, 480
 #: Non-integer cap centres (u, v), px, spread like fingertips above a palm.
-CENTRES = np.array([[150.3, 221.7], [236.6, 111.2], [321.45, 90.8], [405.9, 112.35],
-                    [487.15, 160.6]])
-SKIN_RGB = [(224, 172, 138), (141, 85, 36), (255, 219, 172), (198, 134, 66), (92, 51, 23),
-            (232, 190, 172)]
-NEUTRAL_RGB = [(255, 255, 255), (205, 200, 200), (215, 210, 212), (128, 128, 128),
-               (60, 60, 60), (30, 30, 30), (0, 0, 0)]
+CENTRES = np.array(
+    [[150.3, 221.7], [236.6, 111.2], [321.45, 90.8], [405.9, 112.35], [487.15, 160.6]]
+)
+SKIN_RGB = [
+    (224, 172, 138),
+    (141, 85, 36),
+    (255, 219, 172),
+    (198, 134, 66),
+    (92, 51, 23),
+    (232, 190, 172),
+]
+NEUTRAL_RGB = [
+    (255, 255, 255),
+    (205, 200, 200),
+    (215, 210, 212),
+    (128, 128, 128),
+    (60, 60, 60),
+    (30, 30, 30),
+    (0, 0, 0),
+]
 
 
 @pytest.fixture
@@ -87,22 +101,35 @@ def _draw_disc(img: np.ndarray, centre: np.ndarray, radius: float, rgb: np.ndarr
     """Blend an anti-aliased disc (cv2.circle, 8 fractional bits) into float BGR ``img``."""
     mask = np.zeros(img.shape[:2], np.uint8)
     shift = 8
-    cv2.circle(mask, (round(centre[0] * 2**shift), round(centre[1] * 2**shift)),
-               round(radius * 2**shift), 255, -1, cv2.LINE_AA, shift)
+    cv2.circle(
+        mask,
+        (round(centre[0] * 2**shift), round(centre[1] * 2**shift)),
+        round(radius * 2**shift),
+        255,
+        -1,
+        cv2.LINE_AA,
+        shift,
+    )
     alpha = (mask / 255.0)[..., None]
     img *= 1.0 - alpha
     img += alpha * np.asarray(rgb, np.float64)[::-1]
 
 
-def _finish(img: np.ndarray, rng: np.random.Generator, *, gain: float = 1.0,
-            noise: float = 3.0) -> np.ndarray:
+def _finish(
+    img: np.ndarray, rng: np.random.Generator, *, gain: float = 1.0, noise: float = 3.0
+) -> np.ndarray:
     """Scale the brightness, add sensor noise and quantise to a uint8 BGR frame."""
     out = img * gain + rng.normal(0.0, noise, img.shape)
     return np.clip(np.rint(out), 0, 255).astype(np.uint8)
 
 
-def _glove_frame(rng: np.random.Generator, *, radius: float = 10.0, gain: float = 1.0,
-                 caps: tuple[int, ...] = (0, 1, 2, 3, 4)) -> np.ndarray:
+def _glove_frame(
+    rng: np.random.Generator,
+    *,
+    radius: float = 10.0,
+    gain: float = 1.0,
+    caps: tuple[int, ...] = (0, 1, 2, 3, 4),
+) -> np.ndarray:
     img = _background(rng)
     for k in caps:
         _draw_disc(img, CENTRES[k], radius, CAPS_RGB[k])
@@ -174,8 +201,10 @@ def test_other_table_sizes_label_the_same_colours(bits: int) -> None:
     lut = build_lut(CAPS_RGB, bits=bits)
     assert lut.table.shape == (1 << bits,) * 3
     colours = np.vstack([CAPS_RGB, SKIN_RGB, NEUTRAL_RGB])
-    np.testing.assert_array_equal(label_image(_bgr_pixels(colours), lut)[0],
-                                  [1, 2, 3, 4, 5] + [0] * (len(SKIN_RGB) + len(NEUTRAL_RGB)))
+    np.testing.assert_array_equal(
+        label_image(_bgr_pixels(colours), lut)[0],
+        [1, 2, 3, 4, 5] + [0] * (len(SKIN_RGB) + len(NEUTRAL_RGB)),
+    )
 
 
 def test_lut_table_is_read_only(lut: ColorLUT) -> None:
@@ -183,32 +212,39 @@ def test_lut_table_is_read_only(lut: ColorLUT) -> None:
         lut.table[0, 0, 0] = 1
 
 
-@pytest.mark.parametrize(("refs", "kwargs", "match"), [
-    ([[128, 128, 128], [216, 38, 42]], {}, "colour 0 .* too grey or too dark"),
-    ([[31, 160, 69], [20, 5, 5]], {}, "colour 1 .* too grey or too dark"),
-    # Saturation 0.454 passes the gate, its cell centre (203.5, 115.5, 115.5) 0.432 does not.
-    ([[207, 113, 113], [31, 160, 69]], {}, "colour 0 .* table cell is background"),
-    ([[216, 38, 42], [216, 60, 38]], {}, "0 and 1 are 9° apart"),  # two reds
-    (CAPS_RGB, {"hue_tol_deg": 28.0}, "1 and 3 are 54° apart"),  # red and yellow
-    ([[216, 38, 42]], {"min_saturation": 0.9}, "saturation 0.82"),
-    (np.zeros((5, 4), np.uint8), {}, r"\(K, 3\)"),
-    (np.full((2, 3), 0.5), {}, "0-255 integers"),
-    (CAPS_RGB, {"bits": 9}, "bits"),
-    (CAPS_RGB, {"hue_tol_deg": 0.0}, "hue_tol_deg"),
-    (CAPS_RGB, {"min_saturation": 0.0}, "min_saturation"),
-    (CAPS_RGB, {"min_value": 300.0}, "min_value"),
-])
-def test_build_lut_rejects_bad_references_and_options(refs: object, kwargs: dict,
-                                                      match: str) -> None:
+@pytest.mark.parametrize(
+    ("refs", "kwargs", "match"),
+    [
+        ([[128, 128, 128], [216, 38, 42]], {}, "colour 0 .* too grey or too dark"),
+        ([[31, 160, 69], [20, 5, 5]], {}, "colour 1 .* too grey or too dark"),
+        # Saturation 0.454 passes the gate, its cell centre (203.5, 115.5, 115.5) 0.432 does not.
+        ([[207, 113, 113], [31, 160, 69]], {}, "colour 0 .* table cell is background"),
+        ([[216, 38, 42], [216, 60, 38]], {}, "0 and 1 are 9° apart"),  # two reds
+        (CAPS_RGB, {"hue_tol_deg": 28.0}, "1 and 3 are 54° apart"),  # red and yellow
+        ([[216, 38, 42]], {"min_saturation": 0.9}, "saturation 0.82"),
+        (np.zeros((5, 4), np.uint8), {}, r"\(K, 3\)"),
+        (np.full((2, 3), 0.5), {}, "0-255 integers"),
+        (CAPS_RGB, {"bits": 9}, "bits"),
+        (CAPS_RGB, {"hue_tol_deg": 0.0}, "hue_tol_deg"),
+        (CAPS_RGB, {"min_saturation": 0.0}, "min_saturation"),
+        (CAPS_RGB, {"min_value": 300.0}, "min_value"),
+    ],
+)
+def test_build_lut_rejects_bad_references_and_options(
+    refs: object, kwargs: dict, match: str
+) -> None:
     with pytest.raises(InputError, match=match):
         build_lut(np.asarray(refs), **kwargs)
 
 
-@pytest.mark.parametrize(("table", "bits"), [
-    (np.zeros((32, 32, 32), np.uint8), 4),
-    (np.zeros((16, 16, 16), np.int32), 4),
-    (np.zeros((2, 2, 2), np.uint8), 0),
-])
+@pytest.mark.parametrize(
+    ("table", "bits"),
+    [
+        (np.zeros((32, 32, 32), np.uint8), 4),
+        (np.zeros((16, 16, 16), np.int32), 4),
+        (np.zeros((2, 2, 2), np.uint8), 0),
+    ],
+)
 def test_color_lut_validates_its_table(table: np.ndarray, bits: int) -> None:
     with pytest.raises(InputError, match="bits"):
         ColorLUT(table, bits)
@@ -218,10 +254,10 @@ def test_color_lut_validates_its_table(table: np.ndarray, bits: int) -> None:
 
 
 @pytest.mark.parametrize("gain", [0.6, 0.8, 1.0, 1.15, 1.3])
-def test_centroids_within_a_third_of_a_pixel(lut: ColorLUT, rng: np.random.Generator,
-                                              gain: float) -> None:
-    small, large = (detect_caps(_glove_frame(rng, radius=r, gain=gain), lut)
-                    for r in (7.0, 11.5))
+def test_centroids_within_a_third_of_a_pixel(
+    lut: ColorLUT, rng: np.random.Generator, gain: float
+) -> None:
+    small, large = (detect_caps(_glove_frame(rng, radius=r, gain=gain), lut) for r in (7.0, 11.5))
     for obs in (small, large):
         assert obs.seen.all()
         np.testing.assert_allclose(obs.pixels, CENTRES, atol=0.3)
@@ -231,8 +267,9 @@ def test_centroids_within_a_third_of_a_pixel(lut: ColorLUT, rng: np.random.Gener
 
 @pytest.mark.parametrize("scale", [1.0, 0.5, 0.4, 0.25])
 @pytest.mark.parametrize("refine", [False, True])
-def test_downscaled_centroid_maps_to_full_resolution(lut: ColorLUT, rng: np.random.Generator,
-                                                     scale: float, refine: bool) -> None:
+def test_downscaled_centroid_maps_to_full_resolution(
+    lut: ColorLUT, rng: np.random.Generator, scale: float, refine: bool
+) -> None:
     # Mapping resized pixel j to full-resolution j / scale (no half-pixel terms) would be
     # off by (1/scale - 1)/2 px in u and v: 0.5 px at scale 0.5, 1.5 px at 0.25.
     # Unrefined, the resized pixels' quantisation shows: up to about 0.25 / scale px, and
@@ -251,7 +288,8 @@ def test_downscaled_centroid_maps_to_full_resolution(lut: ColorLUT, rng: np.rand
 
 
 def test_cap_larger_than_the_refinement_box_keeps_the_resized_centroid(
-        lut: ColorLUT, rng: np.random.Generator) -> None:
+    lut: ColorLUT, rng: np.random.Generator
+) -> None:
     centre = np.array([320.4, 240.7])
     img = np.full((H, W, 3), 200.0)
     _draw_disc(img, centre, 70.0, CAPS_RGB[1])
@@ -279,23 +317,26 @@ def test_blob_below_min_pixels_is_not_seen(lut: ColorLUT, rng: np.random.Generat
 
 
 def test_stray_blob_of_the_same_colour_does_not_move_the_centroid(
-        lut: ColorLUT, rng: np.random.Generator) -> None:
+    lut: ColorLUT, rng: np.random.Generator
+) -> None:
     img = _background(rng)
     for k in range(5):
         _draw_disc(img, CENTRES[k], 10.0, CAPS_RGB[k])
     with_stray = img.copy()
     _draw_disc(with_stray, np.array([560.0, 420.0]), 6.0, CAPS_RGB[1])  # a red thing
     noise = rng.normal(0.0, 3.0, img.shape)
-    clean, strayed = (np.clip(np.rint(x + noise), 0, 255).astype(np.uint8)
-                      for x in (img, with_stray))
+    clean, strayed = (
+        np.clip(np.rint(x + noise), 0, 255).astype(np.uint8) for x in (img, with_stray)
+    )
     assert (label_image(strayed, lut) == 2).sum() > (label_image(clean, lut) == 2).sum() + 60
     obs = detect_caps(strayed, lut)
     np.testing.assert_allclose(obs.pixels, detect_caps(clean, lut).pixels, atol=1e-9)
     np.testing.assert_allclose(obs.pixels[1], CENTRES[1], atol=0.3)
 
 
-def test_speckle_beside_a_cap_does_not_move_its_centroid(lut: ColorLUT,
-                                                         rng: np.random.Generator) -> None:
+def test_speckle_beside_a_cap_does_not_move_its_centroid(
+    lut: ColorLUT, rng: np.random.Generator
+) -> None:
     # The speckle lies inside the cap's full-resolution refinement box, above the cap.
     centre = np.array([300.4, 200.3])
     img = np.full((H, W, 3), 200.0)
@@ -307,7 +348,8 @@ def test_speckle_beside_a_cap_does_not_move_its_centroid(lut: ColorLUT,
 
 
 def test_touching_caps_of_different_colours_are_measured_apart(
-        lut: ColorLUT, rng: np.random.Generator) -> None:
+    lut: ColorLUT, rng: np.random.Generator
+) -> None:
     img = np.full((H, W, 3), 200.0)
     a, b = np.array([300.2, 200.7]), np.array([319.6, 203.1])  # 19.5 px apart, radius 10
     _draw_disc(img, a, 10.0, CAPS_RGB[1])
@@ -319,8 +361,9 @@ def test_touching_caps_of_different_colours_are_measured_apart(
     assert obs.seen[1:3].all() and not obs.seen[[0, 3, 4]].any()
 
 
-def test_isolated_cap_coloured_pixels_are_eroded_away(lut: ColorLUT,
-                                                      rng: np.random.Generator) -> None:
+def test_isolated_cap_coloured_pixels_are_eroded_away(
+    lut: ColorLUT, rng: np.random.Generator
+) -> None:
     frame = _finish(_background(rng), rng)
     ys, xs = rng.integers(0, H, 4000), rng.integers(0, W, 4000)
     frame[ys, xs] = CAPS_RGB[rng.integers(0, 5, 4000), ::-1]
@@ -329,8 +372,7 @@ def test_isolated_cap_coloured_pixels_are_eroded_away(lut: ColorLUT,
     assert not obs.seen.any()
 
 
-def test_thin_sliver_is_seen_with_low_confidence(lut: ColorLUT,
-                                                 rng: np.random.Generator) -> None:
+def test_thin_sliver_is_seen_with_low_confidence(lut: ColorLUT, rng: np.random.Generator) -> None:
     img = np.full((H, W, 3), 200.0)
     _draw_disc(img, np.array([200.0, 200.0]), 12.0, CAPS_RGB[0])
     cv2.line(img, (300, 100), (400, 200), CAPS_RGB[4][::-1].tolist(), 12, cv2.LINE_AA)
@@ -339,8 +381,7 @@ def test_thin_sliver_is_seen_with_low_confidence(lut: ColorLUT,
     assert obs.confidence[0] > 0.9 and obs.confidence[4] < 0.5
 
 
-def test_texture_whose_average_is_cap_coloured_keeps_the_resized_centroid(
-        lut: ColorLUT) -> None:
+def test_texture_whose_average_is_cap_coloured_keeps_the_resized_centroid(lut: ColorLUT) -> None:
     # A checkerboard of two background colours that 2×2 averaging turns light blue: the
     # full-resolution refinement finds no light-blue pixel and keeps the resized centroid.
     a, b = np.array([0, 200, 160]), np.array([126, 164, 255])
@@ -360,33 +401,40 @@ def test_detector_and_one_call_form_agree(lut: ColorLUT, rng: np.random.Generato
     for name in ("pixels", "pixel_counts", "confidence", "seen"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     # A cropped view (rows not contiguous) gives what its copy gives.
-    np.testing.assert_array_equal(detector(frame[20:, 30:]).pixels,
-                                  detector(frame[20:, 30:].copy()).pixels)
+    np.testing.assert_array_equal(
+        detector(frame[20:, 30:]).pixels, detector(frame[20:, 30:].copy()).pixels
+    )
 
 
 # --------------------------------------------------------------------------- validation
 
 
-@pytest.mark.parametrize("frame", [
-    np.zeros((48, 64), np.uint8),
-    np.zeros((48, 64, 4), np.uint8),
-    np.zeros((48, 64, 3), np.float32),
-    np.zeros((0, 64, 3), np.uint8),
-    [[[0, 0, 0]]],
-])
+@pytest.mark.parametrize(
+    "frame",
+    [
+        np.zeros((48, 64), np.uint8),
+        np.zeros((48, 64, 4), np.uint8),
+        np.zeros((48, 64, 3), np.float32),
+        np.zeros((0, 64, 3), np.uint8),
+        [[[0, 0, 0]]],
+    ],
+)
 @pytest.mark.parametrize("function", [detect_caps, label_image])
 def test_bad_frames_raise_input_error(lut: ColorLUT, frame: object, function) -> None:
     with pytest.raises(InputError, match=r"\(H, W, 3\) uint8 BGR image, got "):
         function(frame, lut)
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"scale": 0.0}, "scale"),
-    ({"scale": 1.5}, "scale"),
-    ({"erode_px": 0}, "erode_px"),
-    ({"min_pixels": 0}, "min_pixels"),
-    ({"min_pixels": 50, "confident_pixels": 40}, "confident_pixels"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"scale": 0.0}, "scale"),
+        ({"scale": 1.5}, "scale"),
+        ({"erode_px": 0}, "erode_px"),
+        ({"min_pixels": 0}, "min_pixels"),
+        ({"min_pixels": 50, "confident_pixels": 40}, "confident_pixels"),
+    ],
+)
 def test_detector_rejects_bad_options(lut: ColorLUT, kwargs: dict, match: str) -> None:
     with pytest.raises(InputError, match=match):
         CapDetector(lut, **kwargs)
@@ -404,11 +452,19 @@ def test_observations_need_one_row_per_cap() -> None:
         CapObservations(np.zeros((5, 3)), np.zeros(5), np.zeros(5), np.zeros(5, bool))
 
 
-
-@pytest.mark.parametrize("roi", [(101, 57, 402, 360), (100, 56, 402, 360), (0, 0, 639, 479),
-                                 (333, 201, 640, 480), (1, 1, 640, 480)])
+@pytest.mark.parametrize(
+    "roi",
+    [
+        (101, 57, 402, 360),
+        (100, 56, 402, 360),
+        (0, 0, 639, 479),
+        (333, 201, 640, 480),
+        (1, 1, 640, 480),
+    ],
+)
 def test_search_box_is_whole_resize_blocks_and_finds_what_the_whole_frame_does(
-        lut: ColorLUT, rng: np.random.Generator, roi: tuple[int, int, int, int]) -> None:
+    lut: ColorLUT, rng: np.random.Generator, roi: tuple[int, int, int, int]
+) -> None:
     # INTER_AREA by an exact factor is OpenCV's fast path; the box is grown (or shifted at
     # the frame's edge) to whole blocks, never losing a pixel of the asked-for box.
     detector = CapDetector(lut, scale=0.5)

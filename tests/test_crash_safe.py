@@ -31,11 +31,19 @@ def _write_stream(path: Path, n: int) -> bytes:
         for i in range(n):
             T = np.eye(4)
             T[2, 3] = 400.0 + i
-            w.write(pose_record(
-                frame_index=i, timestamp_s=i / 30, palm_status="measured", T_camera_palm=T,
-                digit_statuses=["tracked"] * 5, confidences=[1.0] * 5,
-                tips_px=rng.uniform(0, 640, (5, 2)), tips_camera=rng.uniform(0, 400, (5, 3)),
-                angles_rad=rng.uniform(lim[..., 0], lim[..., 1])))
+            w.write(
+                pose_record(
+                    frame_index=i,
+                    timestamp_s=i / 30,
+                    palm_status="measured",
+                    T_camera_palm=T,
+                    digit_statuses=["tracked"] * 5,
+                    confidences=[1.0] * 5,
+                    tips_px=rng.uniform(0, 640, (5, 2)),
+                    tips_camera=rng.uniform(0, 400, (5, 3)),
+                    angles_rad=rng.uniform(lim[..., 0], lim[..., 1]),
+                )
+            )
     return path.read_bytes()
 
 
@@ -86,8 +94,7 @@ def image_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A long folder of rendered frames: 24 rendered, repeated by hard links."""
     root = tmp_path_factory.mktemp("crash")
     rendered = root / "rendered"
-    assert main(["render", "fist", "--out", str(rendered), "--frames", "24",
-                 "--no-video"]) == 0
+    assert main(["render", "fist", "--out", str(rendered), "--frames", "24", "--no-video"]) == 0
     src = sorted((rendered / "frames").glob("*.png"))
     folder = root / "frames"
     folder.mkdir()
@@ -104,18 +111,23 @@ def _start_track(folder: Path, out: Path) -> subprocess.Popen[bytes]:
     # the default camera and glove are the ones render uses
     return subprocess.Popen(
         [sys.executable, "-m", "imageglove.cli", "track", str(folder), "--out", str(out)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
 
 
-def _wait_for_lines(proc: subprocess.Popen[bytes], out: Path, lines: int,
-                    timeout_s: float = 60.0) -> None:
+def _wait_for_lines(
+    proc: subprocess.Popen[bytes], out: Path, lines: int, timeout_s: float = 60.0
+) -> None:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if out.exists() and out.read_bytes().count(b"\n") >= lines:
             return
         if proc.poll() is not None:
-            pytest.fail(f"track ended (exit {proc.returncode}) before writing {lines} "
-                        f"lines: {proc.stderr.read().decode() if proc.stderr else ''}")
+            pytest.fail(
+                f"track ended (exit {proc.returncode}) before writing {lines} "
+                f"lines: {proc.stderr.read().decode() if proc.stderr else ''}"
+            )
         time.sleep(0.002)
     proc.kill()
     proc.wait()
@@ -138,10 +150,12 @@ def _check_valid_stream(out: Path) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("when", [("lines", 1), ("lines", 40), ("delay", 0.0131),
-                                  ("delay", 0.2077)])
-def test_track_killed_mid_run_leaves_a_valid_stream(image_folder: Path, tmp_path: Path,
-                                                    when: tuple[str, float]) -> None:
+@pytest.mark.parametrize(
+    "when", [("lines", 1), ("lines", 40), ("delay", 0.0131), ("delay", 0.2077)]
+)
+def test_track_killed_mid_run_leaves_a_valid_stream(
+    image_folder: Path, tmp_path: Path, when: tuple[str, float]
+) -> None:
     out = tmp_path / "poses.jsonl"
     proc = _start_track(image_folder, out)
     try:

@@ -24,9 +24,14 @@ from imageglove.synth.render import SceneOptions
 CLOTH_BGR = (180, 186, 186)
 
 
-def _render(glove: GloveProfile, *, scene: SceneOptions | None = None,
-            scale: float = 1.0, shift_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
-            seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def _render(
+    glove: GloveProfile,
+    *,
+    scene: SceneOptions | None = None,
+    scale: float = 1.0,
+    shift_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    seed: int = 1,
+) -> tuple[np.ndarray, np.ndarray]:
     """One frame of the open hand (its first pose), the palm's distance scaled by
     ``scale`` and moved by ``shift_mm``; returns the image and T_camera_palm."""
     from imageglove.synth.render import GloveRenderer
@@ -35,8 +40,9 @@ def _render(glove: GloveProfile, *, scene: SceneOptions | None = None,
     motion = make_motion("open", glove, n_frames=2, rng=np.random.default_rng(seed))
     T = motion.T_camera_palm[0].copy()
     T[:3, 3] = T[:3, 3] * scale + np.asarray(shift_mm)
-    renderer = GloveRenderer(camera, glove, options=scene or SceneOptions(),
-                             rng=np.random.default_rng(seed))
+    renderer = GloveRenderer(
+        camera, glove, options=scene or SceneOptions(), rng=np.random.default_rng(seed)
+    )
     return renderer.render(T, motion.angles_rad[0]).image_bgr, T
 
 
@@ -63,11 +69,16 @@ def frames() -> dict[str, np.ndarray]:
     return out
 
 
-def _diagnose(image: np.ndarray, glove: GloveProfile | None = None,
-              camera: CameraModel | None = None) -> Diagnosis:
-    return diagnose([Frame(0, 0.0, image)], camera=camera, glove=glove,
-                    camera_source=None if camera is None else "camera.yaml",
-                    glove_source=None if glove is None else "glove.toml")
+def _diagnose(
+    image: np.ndarray, glove: GloveProfile | None = None, camera: CameraModel | None = None
+) -> Diagnosis:
+    return diagnose(
+        [Frame(0, 0.0, image)],
+        camera=camera,
+        glove=glove,
+        camera_source=None if camera is None else "camera.yaml",
+        glove_source=None if glove is None else "glove.toml",
+    )
 
 
 def _statuses(d: Diagnosis) -> dict[str, Status]:
@@ -81,8 +92,18 @@ def test_good_frame_has_no_fail_and_sees_marker_and_all_caps(frames) -> None:
     d = _diagnose(frames["good"])
     s = _statuses(d)
     assert Status.FAIL not in s.values(), d.lines()
-    for name in ("frame", "resolution", "lighting", "noise", "colour cast", "marker",
-                 "framing", "caps", "clutter", "handedness"):
+    for name in (
+        "frame",
+        "resolution",
+        "lighting",
+        "noise",
+        "colour cast",
+        "marker",
+        "framing",
+        "caps",
+        "clutter",
+        "handedness",
+    ):
         assert s[name] is Status.OK, (name, d.by_name(name).line())
     marker = d.by_name("marker")
     assert marker.message.startswith("DICT_4X4_50 id 0 found, ")
@@ -96,8 +117,9 @@ def test_good_frame_has_no_fail_and_sees_marker_and_all_caps(frames) -> None:
     assert "calibrate colors" in d.by_name("cap colours").advice
 
 
-@pytest.mark.parametrize("key, words", [("dark", "dark (mean brightness"),
-                                        ("bright", "clipped white")])
+@pytest.mark.parametrize(
+    "key, words", [("dark", "dark (mean brightness"), ("bright", "clipped white")]
+)
 def test_bad_exposure_is_reported_with_numbers(frames, key: str, words: str) -> None:
     d = _diagnose(frames[key])
     light = d.by_name("lighting")
@@ -115,8 +137,11 @@ def test_bad_exposure_is_reported_with_numbers(frames, key: str, words: str) -> 
 
 def test_noise_estimate_tracks_the_rendered_noise(frames) -> None:
     assert doctor.estimate_noise_sigma(frames["good"]) == pytest.approx(2.0, abs=1.0)
-    noisy = cv2.add(frames["good"], np.random.default_rng(0).normal(
-        0.0, 10.0, frames["good"].shape).astype(np.int16), dtype=cv2.CV_8U)
+    noisy = cv2.add(
+        frames["good"],
+        np.random.default_rng(0).normal(0.0, 10.0, frames["good"].shape).astype(np.int16),
+        dtype=cv2.CV_8U,
+    )
     sigma = doctor.estimate_noise_sigma(noisy)
     assert 8.0 <= sigma <= 13.0
     check = doctor.check_noise(doctor.measure_lighting(noisy))
@@ -149,8 +174,9 @@ def test_other_marker_id_is_named_exactly(frames) -> None:
 
 def test_other_marker_dictionary_is_named_exactly(frames) -> None:
     marker = _diagnose(frames["5x5"]).by_name("marker")
-    assert marker.message == ("the camera sees DICT_5X5_50 id 0 but your profile expects "
-                              "DICT_4X4_50 id 0")
+    assert marker.message == (
+        "the camera sees DICT_5X5_50 id 0 but your profile expects DICT_4X4_50 id 0"
+    )
     assert 'dictionary = "DICT_5X5_50"' in marker.advice
 
 
@@ -186,8 +212,10 @@ def test_warm_light_is_read_off_the_paper(frames) -> None:
     assert "white balance" in cast.advice
     r, g, b = cast.measured["paper_ratio_rgb"]
     assert r > g > b
-    assert _diagnose(frames["good"]).by_name("colour cast").measured[
-        "cap_hue_shift_deg"]["middle"] < doctor.CAST_WARN_HUE_DEG
+    assert (
+        _diagnose(frames["good"]).by_name("colour cast").measured["cap_hue_shift_deg"]["middle"]
+        < doctor.CAST_WARN_HUE_DEG
+    )
 
 
 # --------------------------------------------------------------------------- files
@@ -253,8 +281,17 @@ def test_cli_good_image_with_files(frames, tmp_path: Path, capsys) -> None:
     cv2.imwrite(str(image), frames["good"])
     save_camera(default_camera(), tmp_path / "camera.yaml")
     save_glove(default_glove(), tmp_path / "glove.toml")
-    code, out, err = run(["doctor", "--calibration", str(tmp_path / "camera.yaml"), "--glove",
-                          str(tmp_path / "glove.toml"), str(image)], capsys)
+    code, out, err = run(
+        [
+            "doctor",
+            "--calibration",
+            str(tmp_path / "camera.yaml"),
+            "--glove",
+            str(tmp_path / "glove.toml"),
+            str(image),
+        ],
+        capsys,
+    )
     assert code == 0 and err == ""
     lines = out.strip().splitlines()
     assert any(ln.startswith("[ OK ] marker: DICT_4X4_50 id 0 found, ") for ln in lines)
@@ -280,8 +317,7 @@ def test_cli_resolution_mismatch(frames, tmp_path: Path, capsys) -> None:
     save_camera(default_camera(1280, 720), tmp_path / "hd.yaml")
     code, out, _ = run(["doctor", "--calibration", str(tmp_path / "hd.yaml"), str(image)], capsys)
     assert code == 1
-    assert "[FAIL] resolution: the camera file is for 1280x720 but the frames are 640x480" \
-        in out
+    assert "[FAIL] resolution: the camera file is for 1280x720 but the frames are 640x480" in out
 
 
 def test_cli_folder_summarises_frames(frames, tmp_path: Path, capsys) -> None:
@@ -345,8 +381,10 @@ def test_cli_live_without_a_camera_fails_cleanly(monkeypatch, capsys) -> None:
     assert out.strip().splitlines()[-1].startswith("verdict: not ready")
 
 
-@pytest.mark.skipif(bool(list(Path("/dev").glob("video*"))),
-                    reason="a video device exists: tests never open a camera")
+@pytest.mark.skipif(
+    bool(list(Path("/dev").glob("video*"))),
+    reason="a video device exists: tests never open a camera",
+)
 def test_cli_live_on_this_camera_less_machine(capsys) -> None:
     code, out, err = run(["doctor", "--camera", "0"], capsys)
     assert code == 1 and "Traceback" not in err

@@ -9,8 +9,9 @@ from imageglove.io.posestream import pose_record, stream_from_records
 
 
 @pytest.mark.parametrize("angle_deg", [1e-3, 0.05, 1.0, 45.0, 179.0])
-def test_rotation_error_is_exact_from_tiny_to_large(angle_deg: float,
-                                                    rng: np.random.Generator) -> None:
+def test_rotation_error_is_exact_from_tiny_to_large(
+    angle_deg: float, rng: np.random.Generator
+) -> None:
     axis = rng.normal(size=3)
     axis /= np.linalg.norm(axis)
     R_a = cv2.Rodrigues(rng.normal(size=3))[0]
@@ -19,12 +20,29 @@ def test_rotation_error_is_exact_from_tiny_to_large(angle_deg: float,
     assert got == pytest.approx(angle_deg, rel=1e-6, abs=1e-9)
 
 
-def _rec(i: int, T: np.ndarray, tips: np.ndarray, angles: np.ndarray, *,
-         statuses=("fixed",) + ("tracked",) * 4, truth=None, palm="measured") -> dict:
-    return pose_record(frame_index=i, timestamp_s=i / 30, palm_status=palm,
-                       T_camera_palm=T, digit_statuses=list(statuses), confidences=[1.0] * 5,
-                       tips_px=np.zeros((5, 2)), tips_camera=tips, angles_rad=angles,
-                       truth=truth, timings_ms={"total_ms": 3.0 + i})
+def _rec(
+    i: int,
+    T: np.ndarray,
+    tips: np.ndarray,
+    angles: np.ndarray,
+    *,
+    statuses=("fixed",) + ("tracked",) * 4,
+    truth=None,
+    palm="measured",
+) -> dict:
+    return pose_record(
+        frame_index=i,
+        timestamp_s=i / 30,
+        palm_status=palm,
+        T_camera_palm=T,
+        digit_statuses=list(statuses),
+        confidences=[1.0] * 5,
+        tips_px=np.zeros((5, 2)),
+        tips_camera=tips,
+        angles_rad=angles,
+        truth=truth,
+        timings_ms={"total_ms": 3.0 + i},
+    )
 
 
 def test_score_measures_known_offsets() -> None:
@@ -32,17 +50,28 @@ def test_score_measures_known_offsets() -> None:
     T[:3, 3] = [0, 0, 450]
     tips = np.tile([10.0, 20.0, 450.0], (5, 1))
     ang = np.zeros((5, 4))
-    truth = [_rec(i, T, tips, ang, truth={"cap_visible_fraction": {n: 1.0 for n in (
-        "thumb", "index", "middle", "ring", "little")}, "marker_visible_fraction": 1.0})
-        for i in range(4)]
+    truth = [
+        _rec(
+            i,
+            T,
+            tips,
+            ang,
+            truth={
+                "cap_visible_fraction": {
+                    n: 1.0 for n in ("thumb", "index", "middle", "ring", "little")
+                },
+                "marker_visible_fraction": 1.0,
+            },
+        )
+        for i in range(4)
+    ]
     T_est = T.copy()
     T_est[:3, 3] += [3.0, 4.0, 0.0]  # 5 mm off
     est_tips = tips + [0.0, 0.0, 2.0]  # 2 mm off
     est_ang = ang.copy()
     est_ang[1:, 2] = np.radians(6.0)  # PIP 6 degrees off
     est = [_rec(i, T_est, est_tips, est_ang) for i in range(3)]
-    est.append(_rec(3, None, np.full((5, 3), np.nan), ang, palm="lost",
-                    statuses=("lost",) * 5))
+    est.append(_rec(3, None, np.full((5, 3), np.nan), ang, palm="lost", statuses=("lost",) * 5))
     s = score(stream_from_records(est), stream_from_records(truth))
     assert s["frames"] == 4
     assert s["fingertip_error_mm_median"] == pytest.approx(2.0)
@@ -62,32 +91,52 @@ NAMES = ("thumb", "index", "middle", "ring", "little")
 SEEN = {"cap_visible_fraction": dict.fromkeys(NAMES, 1.0), "marker_visible_fraction": 1.0}
 
 
-def _stream(tips: np.ndarray, *, T: np.ndarray | None = None, start: int = 0,
-            statuses=("fixed",) + ("tracked",) * 4, truth=None, palm="measured",
-            t0: float = 0.0) -> list[dict]:
+def _stream(
+    tips: np.ndarray,
+    *,
+    T: np.ndarray | None = None,
+    start: int = 0,
+    statuses=("fixed",) + ("tracked",) * 4,
+    truth=None,
+    palm="measured",
+    t0: float = 0.0,
+) -> list[dict]:
     """Records for tips (N, 5, 3): frame numbers from ``start``, timestamps from ``t0``."""
     if T is None:
         T = np.eye(4)
         T[:3, 3] = [0, 0, 450]
-    return [pose_record(frame_index=start + i, timestamp_s=t0 + i / 30, palm_status=palm,
-                        T_camera_palm=T, digit_statuses=list(statuses),
-                        confidences=[1.0] * 5, tips_px=np.zeros((5, 2)), tips_camera=tips[i],
-                        angles_rad=np.zeros((5, 4)), truth=truth)
-            for i in range(len(tips))]
+    return [
+        pose_record(
+            frame_index=start + i,
+            timestamp_s=t0 + i / 30,
+            palm_status=palm,
+            T_camera_palm=T,
+            digit_statuses=list(statuses),
+            confidences=[1.0] * 5,
+            tips_px=np.zeros((5, 2)),
+            tips_camera=tips[i],
+            angles_rad=np.zeros((5, 4)),
+            truth=truth,
+        )
+        for i in range(len(tips))
+    ]
 
 
 def _circle(k: np.ndarray, *, radius: float = 60.0, step_rad: float = 0.278) -> np.ndarray:
     """(N, 5, 3) tips on a circle facing the camera, 16.7 mm a frame (0.5 m/s at 30 fps)."""
     phase = np.asarray(k, dtype=np.float64) * step_rad
-    centre = np.array([[0, -40.0, 450], [20, -60, 450], [0, -70, 450], [-20, -65, 450],
-                       [-40, -50, 450]])
+    centre = np.array(
+        [[0, -40.0, 450], [20, -60, 450], [0, -70, 450], [-20, -65, 450], [-40, -50, 450]]
+    )
     offset = radius * np.stack([np.cos(phase), np.sin(phase), np.zeros_like(phase)], axis=1)
     return centre[None] + offset[:, None, :]
 
 
 def _score(est_tips, true_tips, **kw) -> dict:
-    return score(stream_from_records(_stream(est_tips, **kw)),
-                 stream_from_records(_stream(true_tips, truth=SEEN)))
+    return score(
+        stream_from_records(_stream(est_tips, **kw)),
+        stream_from_records(_stream(true_tips, truth=SEEN)),
+    )
 
 
 @pytest.mark.parametrize("amplitude_mm", [0.05, 0.2, 1.0])
@@ -148,14 +197,14 @@ def test_sequences_of_a_pooled_stream_are_scored_apart() -> None:
     moved = still + [40.0, 0.0, 0.0]
     truth = _stream(still, truth=SEEN) + _stream(moved, start=30, truth=SEEN)
     est = _stream(still + [[0.1, 0, 0]] * (-1) ** np.arange(30)[:, None, None]) + _stream(
-        moved, start=30)
+        moved, start=30
+    )
     s = score(stream_from_records(est), stream_from_records(truth))
     assert s["jitter_mm_std"] == pytest.approx(0.05, rel=1e-3)  # (0.1 + 0) / 2
-    assert [(g.start, g.stop) for g in segments(np.arange(60), np.r_[np.arange(30),
-                                                                      np.arange(30)] / 30)
-            ] == [(0, 30), (30, 60)]
-    assert segments(np.array([3, 4, 6]), np.array([0.1, 0.2, 0.3])) == [slice(0, 2),
-                                                                        slice(2, 3)]
+    assert [
+        (g.start, g.stop) for g in segments(np.arange(60), np.r_[np.arange(30), np.arange(30)] / 30)
+    ] == [(0, 30), (30, 60)]
+    assert segments(np.array([3, 4, 6]), np.array([0.1, 0.2, 0.3])) == [slice(0, 2), slice(2, 3)]
 
 
 def test_palm_availability_where_the_marker_is_partly_covered() -> None:
@@ -167,8 +216,12 @@ def test_palm_availability_where_the_marker_is_partly_covered() -> None:
     visible = [0.7, 0.7, 0.7, 0.7, 1.0, 0.3]
     truth = []
     for i, v in enumerate(visible):
-        truth += _stream(tips[i:i + 1], T=true_T, start=i, truth={
-            "cap_visible_fraction": dict.fromkeys(NAMES, 1.0), "marker_visible_fraction": v})
+        truth += _stream(
+            tips[i : i + 1],
+            T=true_T,
+            start=i,
+            truth={"cap_visible_fraction": dict.fromkeys(NAMES, 1.0), "marker_visible_fraction": v},
+        )
     offsets = [np.eye(4) for _ in range(6)]
     offsets[0][:3, 3] = [3.0, 3.9, 0.0]  # 4.92 mm: available
     offsets[1][:3, 3] = [6.0, 0.0, 0.0]
@@ -177,14 +230,16 @@ def test_palm_availability_where_the_marker_is_partly_covered() -> None:
     est = []
     for i in range(6):
         palm = "lost" if i == 3 else ("predicted" if i == 0 else "measured")
-        est += _stream(tips[i:i + 1], T=None if i == 3 else true_T @ offsets[i], start=i,
-                       palm=palm)
+        est += _stream(
+            tips[i : i + 1], T=None if i == 3 else true_T @ offsets[i], start=i, palm=palm
+        )
     est[3]["palm"]["T_camera_palm"] = None
     s = score(stream_from_records(est), stream_from_records(truth))
     assert s["partly_covered_frames"] == 4
     assert s["palm_available_fraction_partly_covered"] == pytest.approx(0.25)
     assert s["palm_translation_error_mm_partly_covered_median"] == pytest.approx(
-        np.hypot(3.0, 3.9), abs=1e-6)  # of 4.92, 6 and 0 mm
+        np.hypot(3.0, 3.9), abs=1e-6
+    )  # of 4.92, 6 and 0 mm
     assert s["palm_rotation_error_deg_partly_covered_p95"] == pytest.approx(3.6, abs=1e-3)
     # the measured-palm errors keep their definition: predicted frames are left out
     # (measured: 6, 0, 50 and 0 mm)
@@ -194,9 +249,13 @@ def test_palm_availability_where_the_marker_is_partly_covered() -> None:
 def test_conditions_table_lists_every_condition_and_method() -> None:
     from imageglove.evaluation import format_conditions_table
 
-    rows = {"baseline": {"thesis": {"fingertip_error_mm_median": 1.234, "lag_frames": None},
-                         "full": {"fingertip_error_mm_median": 0.5}},
-            "mocap:x": {"thesis": {}}}
+    rows = {
+        "baseline": {
+            "thesis": {"fingertip_error_mm_median": 1.234, "lag_frames": None},
+            "full": {"fingertip_error_mm_median": 0.5},
+        },
+        "mocap:x": {"thesis": {}},
+    }
     text = format_conditions_table(rows)
     lines = text.splitlines()
     assert len(lines) == 2 + 3

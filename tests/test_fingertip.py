@@ -36,8 +36,9 @@ def test_nearest_point_matches_brute_force(trial: int) -> None:
     # Q is on the ray, R on the polyline, and |Q − R| is the reported gap
     q = hit.point_palm - C
     np.testing.assert_allclose(np.linalg.norm(np.cross(q, e)), 0, atol=1e-9)
-    np.testing.assert_allclose(np.linalg.norm(hit.point_palm - hit.trajectory_point_palm),
-                               hit.gap_mm, atol=1e-9)
+    np.testing.assert_allclose(
+        np.linalg.norm(hit.point_palm - hit.trajectory_point_palm), hit.gap_mm, atol=1e-9
+    )
 
 
 def test_clamped_segment_ends_use_eq_4_14() -> None:
@@ -111,12 +112,12 @@ def test_surface_hits_contain_the_true_pose(name: str, rng: np.random.Generator)
             # every hit is on the ray and on the surface
             p_palm = Tb[:3, :3] @ h.point_base + Tb[:3, 3]
             on_ray = np.linalg.norm(np.cross(p_palm - C, e))
-            on_surface = d.tip_palm(d.coupled_angles(np.array([h.theta2_rad]),
-                                                     d.abduction_sign * h.theta0_rad)[0])
+            on_surface = d.tip_palm(
+                d.coupled_angles(np.array([h.theta2_rad]), d.abduction_sign * h.theta0_rad)[0]
+            )
             assert on_ray < 1e-6
             assert np.linalg.norm(on_surface - p_palm) < 0.3  # polyline chord vs curve
-        err = [abs(h.theta2_rad - th2) + abs(d.abduction_sign * h.theta0_rad - abd)
-               for h in hits]
+        err = [abs(h.theta2_rad - th2) + abs(d.abduction_sign * h.theta0_rad - abd) for h in hits]
         found += bool(err) and min(err) < np.radians(0.5)
     assert found >= 38  # grazing rays may miss the polyline's chords
 
@@ -131,8 +132,9 @@ def test_surface_hits_each_is_surface_hits_per_digit(rng: np.random.Generator) -
     for _ in range(20):
         c, e = [], []
         for d in digits:
-            truth = d.coupled_angles(np.array([rng.uniform(0.0, d.limits_rad[2, 1])]),
-                                     rng.uniform(*d.limits_rad[0]))[0]
+            truth = d.coupled_angles(
+                np.array([rng.uniform(0.0, d.limits_rad[2, 1])]), rng.uniform(*d.limits_rad[0])
+            )[0]
             C, ed = _ray_to(FACING, d.tip_palm(truth))
             Tb = d.T_palm_base
             c.append(Tb[:3, :3].T @ (C - Tb[:3, 3]))
@@ -149,8 +151,12 @@ def test_surface_hits_each_is_surface_hits_per_digit(rng: np.random.Generator) -
             assert len(one) == len(each[k])
             rays_with_hits += bool(one)
             for a, b in zip(one, each[k], strict=True):
-                assert (a.theta0_rad, a.theta2_rad, a.t_mm, a.crossing) == \
-                       (b.theta0_rad, b.theta2_rad, b.t_mm, b.crossing)
+                assert (a.theta0_rad, a.theta2_rad, a.t_mm, a.crossing) == (
+                    b.theta0_rad,
+                    b.theta2_rad,
+                    b.t_mm,
+                    b.crossing,
+                )
     assert rays_with_hits >= 76  # of 80; grazing rays may miss the polyline's chords
     with pytest.raises(ValueError, match="one size"):
         ProfileSet((digit_profile(digits[0]), digit_profile(digits[1], samples=32)))

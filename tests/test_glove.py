@@ -46,10 +46,12 @@ def test_defaults_scale_with_hand_length() -> None:
 def test_thesis_defaults() -> None:
     g = default_glove()
     assert g.marker.dictionary == "DICT_4X4_50"
-    np.testing.assert_allclose(np.degrees(g.hand.digit("index").limits_rad),
-                               [[-20, 20], [0, 90], [0, 100], [0, 80]])
-    np.testing.assert_allclose(np.degrees(g.hand.digit("thumb").limits_rad),
-                               [[0, 60], [0, 90], [0, 60], [0, 80]])
+    np.testing.assert_allclose(
+        np.degrees(g.hand.digit("index").limits_rad), [[-20, 20], [0, 90], [0, 100], [0, 80]]
+    )
+    np.testing.assert_allclose(
+        np.degrees(g.hand.digit("thumb").limits_rad), [[0, 60], [0, 90], [0, 60], [0, 80]]
+    )
     assert g.hand.digit("index").coupling.delta == pytest.approx(2 / 3)
     # thumb green, index red, middle purple, ring yellow, little light blue (fig. 4.2)
     r, gr, b = g.cap_colors_rgb.T.astype(int)
@@ -68,17 +70,25 @@ def _edit(text: str, old: str, new: str) -> str:
 BAD = [
     (lambda t: _edit(t, 'hand = "right"', 'hand = "middle"'), "hand: must be 'right' or 'left'"),
     (lambda t: _edit(t, "hand_length_mm = 185.0", ""), "missing field 'hand_length_mm'"),
-    (lambda t: _edit(t, 'dictionary = "DICT_4X4_50"', 'dictionary = "DICT_9X9_1"'),
-     "unknown marker dictionary 'DICT_9X9_1'"),
+    (
+        lambda t: _edit(t, 'dictionary = "DICT_4X4_50"', 'dictionary = "DICT_9X9_1"'),
+        "unknown marker dictionary 'DICT_9X9_1'",
+    ),
     (lambda t: _edit(t, "id = 0", "id = 77"), "marker id 77 is not in DICT_4X4_50"),
     (lambda t: _edit(t, "size_mm = 40.0", "size_mm = -4.0"), "size_mm"),
     (lambda t: _edit(t, 'index = "#', 'index = "red'), "caps.index: must be a colour"),
-    (lambda t: t.replace("lengths_mm = [", "lengths_mm = [-1.0, ", 1),
-     "lengths_mm: must be a list of 3 numbers"),
-    (lambda t: _edit(t, "lengths_mm = [46.435", "lengths_mm = [-46.435"),
-     "each link must be 3-150 mm"),
-    (lambda t: _edit(t, "limits_deg = [[0.0, 60.0]", "limits_deg = [[60.0, 0.0]"),
-     "each pair must be \\[min, max\\]"),
+    (
+        lambda t: t.replace("lengths_mm = [", "lengths_mm = [-1.0, ", 1),
+        "lengths_mm: must be a list of 3 numbers",
+    ),
+    (
+        lambda t: _edit(t, "lengths_mm = [46.435", "lengths_mm = [-46.435"),
+        "each link must be 3-150 mm",
+    ),
+    (
+        lambda t: _edit(t, "limits_deg = [[0.0, 60.0]", "limits_deg = [[60.0, 0.0]"),
+        "each pair must be \\[min, max\\]",
+    ),
     (lambda t: _edit(t, "version = 1", "version = 9"), "version 9 is not supported"),
     (lambda t: t + "\n[[[", "not valid TOML"),
 ]

@@ -15,18 +15,36 @@ def eq_4_3(L1: float, L2: float, L3: float, th: np.ndarray) -> np.ndarray:
     """Thesis eq. 4.3 written out as printed (θ0 the DH abduction angle)."""
     t0, t1, t2, t3 = th
     reach = L3 * np.cos(t1 + t2 + t3) + L2 * np.cos(t1 + t2) + L1 * np.cos(t1)
-    return np.array([np.cos(t0) * reach, np.sin(t0) * reach,
-                     L3 * np.sin(t1 + t2 + t3) + L2 * np.sin(t1 + t2) + L1 * np.sin(t1)])
+    return np.array(
+        [
+            np.cos(t0) * reach,
+            np.sin(t0) * reach,
+            L3 * np.sin(t1 + t2 + t3) + L2 * np.sin(t1 + t2) + L1 * np.sin(t1),
+        ]
+    )
 
 
 def dh_chain(L: np.ndarray, th: np.ndarray) -> np.ndarray:
     """Table 4.1 multiplied out link by link (Craig's modified DH)."""
+
     def link(alpha: float, a: float, theta: float) -> np.ndarray:
         ca, sa, ct, st_ = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-        return np.array([[ct, -st_, 0, a], [st_ * ca, ct * ca, -sa, 0],
-                         [st_ * sa, ct * sa, ca, 0], [0, 0, 0, 1]])
-    T = (link(0, 0, th[0]) @ link(np.pi / 2, 0, th[1]) @ link(0, L[0], th[2])
-         @ link(0, L[1], th[3]) @ link(0, L[2], 0.0))
+        return np.array(
+            [
+                [ct, -st_, 0, a],
+                [st_ * ca, ct * ca, -sa, 0],
+                [st_ * sa, ct * sa, ca, 0],
+                [0, 0, 0, 1],
+            ]
+        )
+
+    T = (
+        link(0, 0, th[0])
+        @ link(np.pi / 2, 0, th[1])
+        @ link(0, L[0], th[2])
+        @ link(0, L[1], th[3])
+        @ link(0, L[2], 0.0)
+    )
     return T[:3, 3]
 
 
@@ -52,8 +70,9 @@ def test_flexion_bends_toward_the_palm_and_abduction_toward_the_thumb() -> None:
     assert np.sign(radial[0] - straight[0]) == np.sign(thumb_x)
     left = default_glove("left")
     li = left.hand.digit("index")
-    assert np.sign(li.tip_palm(np.radians([15, 0, 0, 0]))[0] - li.tip_palm(np.zeros(4))[0]) \
-        == np.sign(left.hand.digit("thumb").T_palm_base[0, 3])
+    assert np.sign(
+        li.tip_palm(np.radians([15, 0, 0, 0]))[0] - li.tip_palm(np.zeros(4))[0]
+    ) == np.sign(left.hand.digit("thumb").T_palm_base[0, 3])
 
 
 def test_link_lengths_are_respected(rng: np.random.Generator) -> None:
@@ -77,8 +96,9 @@ def test_s_curve_coupling_spans_the_range_and_is_monotonic(start: float, t: floa
 def test_coupling_slope_is_the_derivative() -> None:
     c = Coupling(alpha=-0.4, beta=0.7, gamma=0.3, delta=0.66)
     t, h = 0.8, 1e-6
-    np.testing.assert_allclose(c.flexion1_slope(t),
-                               (c.flexion1(t + h) - c.flexion1(t - h)) / (2 * h), rtol=1e-8)
+    np.testing.assert_allclose(
+        c.flexion1_slope(t), (c.flexion1(t + h) - c.flexion1(t - h)) / (2 * h), rtol=1e-8
+    )
 
 
 def test_trajectory_follows_the_couplings() -> None:

@@ -62,8 +62,7 @@ def test_damped_ccd_follows_the_coupling_on_a_closing_finger() -> None:
     prev = np.zeros(4)
     for th2 in np.linspace(0, d.limits_rad[2, 1], 30):
         truth = d.coupled_angles([th2])[0]
-        r = solve_ccd(d, d.tip_palm(truth), prev,
-                      options=CCDOptions(max_step_rad=np.radians(25)))
+        r = solve_ccd(d, d.tip_palm(truth), prev, options=CCDOptions(max_step_rad=np.radians(25)))
         prev = r.angles_rad
         undamped.append(np.degrees(np.abs(r.angles_rad - truth))[1:])
     assert np.median(errs) < np.median(undamped)
@@ -81,7 +80,11 @@ def test_solving_abduction_reaches_a_spread_finger() -> None:
     d = GLOVE.hand.digit("index")
     truth = np.radians([12.0, 30.0, 40.0, 26.0])
     goal = d.tip_palm(truth)
-    r = solve_ccd(d, goal, d.coupled_angles([np.radians(35)])[0],
-                  options=CCDOptions(solve_abduction=True, max_step_rad=np.radians(3)))
+    r = solve_ccd(
+        d,
+        goal,
+        d.coupled_angles([np.radians(35)])[0],
+        options=CCDOptions(solve_abduction=True, max_step_rad=np.radians(3)),
+    )
     assert r.residual_mm < 0.5
     assert abs(np.degrees(r.angles_rad[0]) - 12.0) < 1.0

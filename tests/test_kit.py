@@ -59,7 +59,8 @@ def detect_markers(gray: np.ndarray, dictionary: str) -> dict[int, np.ndarray]:
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     det = cv2.aruco.ArucoDetector(
-        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params)
+        cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary)), params
+    )
     corners, ids, _ = det.detectMarkers(gray)
     if ids is None:
         return {}
@@ -115,8 +116,9 @@ def test_sheet_size_and_pages(kit) -> None:
     doc = pdfium.PdfDocument(pdf)
     assert len(doc) == len(pages) == 3
     for k in range(len(doc)):
-        np.testing.assert_allclose(doc[k].get_size(), (w_mm * 72 / 25.4, h_mm * 72 / 25.4),
-                                   atol=0.01)
+        np.testing.assert_allclose(
+            doc[k].get_size(), (w_mm * 72 / 25.4, h_mm * 72 / 25.4), atol=0.01
+        )
     doc.close()
     for img in pages:
         assert abs(img.shape[1] - w_mm * PPM) <= 1 and abs(img.shape[0] - h_mm * PPM) <= 1
@@ -148,7 +150,7 @@ def test_palm_marker_is_the_profile_marker_at_40_mm(kit) -> None:
         left = x[x < centre][x[x < centre] > centre - px(21.0)].min()
         right = x[x > centre][x[x > centre] < centre + px(21.0)].max()
         assert (right - left) / PPM == pytest.approx(40.0, abs=0.05)
-        quiet = prof[int(left - px(9.5)):int(left) - 2]
+        quiet = prof[int(left - px(9.5)) : int(left) - 2]
         assert quiet.min() == 255
 
 
@@ -158,21 +160,20 @@ def test_check_square_and_ruler_measure_50_and_100_mm(kit) -> None:
     (square,) = layout.pages[0].find("check-square")
     assert isinstance(square, Box)
     v = px(square.y_mm + 8.0)  # a row through the square's sides, clear of its text
-    lines = dark_line_centres(g[v, px(square.x_mm - 3): px(square.x_mm + 53)])
+    lines = dark_line_centres(g[v, px(square.x_mm - 3) : px(square.x_mm + 53)])
     assert len(lines) == 2
     assert (lines[1] - lines[0]) / PPM == pytest.approx(50.0, abs=0.2)
     u = px(square.x_mm + 8.0)
-    lines = dark_line_centres(g[px(square.y_mm - 3): px(square.y_mm + 53), u])
+    lines = dark_line_centres(g[px(square.y_mm - 3) : px(square.y_mm + 53), u])
     assert len(lines) == 2
     assert (lines[1] - lines[0]) / PPM == pytest.approx(50.0, abs=0.2)
 
     (base,) = layout.pages[0].find("ruler-line")
-    ticks = dark_line_centres(g[px(base.y0_mm + 1.5), px(base.x0_mm - 3): px(base.x1_mm + 3)])
+    ticks = dark_line_centres(g[px(base.y0_mm + 1.5), px(base.x0_mm - 3) : px(base.x1_mm + 3)])
     assert len(ticks) == 101
     assert (ticks[-1] - ticks[0]) / PPM == pytest.approx(100.0, abs=0.2)
     np.testing.assert_allclose(np.diff(ticks) / PPM, 1.0, atol=0.05)
-    assert "measure me: 50.0 mm;" in [s.text for s in layout.pages[0].shapes
-                                      if hasattr(s, "text")]
+    assert "measure me: 50.0 mm;" in [s.text for s in layout.pages[0].shapes if hasattr(s, "text")]
 
 
 def test_swatches_are_the_profile_colours(kit) -> None:
@@ -181,8 +182,9 @@ def test_swatches_are_the_profile_colours(kit) -> None:
     for name, rgb in zip(DIGITS, glove.cap_colors_rgb, strict=True):
         (sw,) = layout.pages[0].find(f"swatch:{name}")
         assert isinstance(sw, Box) and sw.w_mm >= 20 and sw.h_mm >= 15
-        patch = pages[0][px(sw.y_mm + 2): px(sw.y_mm + sw.h_mm - 2),
-                         px(sw.x_mm + 2): px(sw.x_mm + sw.w_mm - 2)].reshape(-1, 3)
+        patch = pages[0][
+            px(sw.y_mm + 2) : px(sw.y_mm + sw.h_mm - 2), px(sw.x_mm + 2) : px(sw.x_mm + sw.w_mm - 2)
+        ].reshape(-1, 3)
         assert np.abs(patch.astype(int) - rgb.astype(int)).max() <= 1
 
 
@@ -202,16 +204,18 @@ def test_charuco_board_detected_with_25_mm_squares(kit) -> None:
     # Neighbouring corners, one square apart.
     pts = dict(zip(ids.ravel().tolist(), img, strict=True))
     cx = board.inner_corners[0]
-    steps = [np.linalg.norm(pts[i + 1] - pts[i]) for i in pts if i + 1 in pts and
-             (i + 1) % cx != 0]
+    steps = [np.linalg.norm(pts[i + 1] - pts[i]) for i in pts if i + 1 in pts and (i + 1) % cx != 0]
     assert np.mean(steps) / PPM == pytest.approx(25.0, abs=0.05)
 
 
-@pytest.mark.parametrize(("spec", "turns"), [
-    ("charuco:6x8:25:18:DICT_5X5_100", 0),  # the default board
-    ("charuco:8x6:24:17:DICT_5X5_50", 1),  # 192 x 144 mm: printed a quarter turn clockwise
-    ("charuco:5x5:30:22:DICT_6X6_50", 0),
-])
+@pytest.mark.parametrize(
+    ("spec", "turns"),
+    [
+        ("charuco:6x8:25:18:DICT_5X5_100", 0),  # the default board
+        ("charuco:8x6:24:17:DICT_5X5_50", 1),  # 192 x 144 mm: printed a quarter turn clockwise
+        ("charuco:5x5:30:22:DICT_6X6_50", 0),
+    ],
+)
 def test_board_page_matches_board_image(spec: str, turns: int) -> None:
     """The vector board against ``CalibrationBoard.image``, pixel for pixel."""
     board = parse_board(spec)
@@ -242,8 +246,13 @@ def test_chessboard_spec(tmp_path: Path) -> None:
     g = grey(pages[layout.page_with("board")])
     ok, corners = cv2.findChessboardCorners(g, board.inner_corners)
     assert ok
-    corners = cv2.cornerSubPix(g, corners, (11, 11), (-1, -1),
-                               (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01))
+    corners = cv2.cornerSubPix(
+        g,
+        corners,
+        (11, 11),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01),
+    )
     grid = corners.reshape(board.inner_corners[1], board.inner_corners[0], 2)
     step = np.linalg.norm(np.diff(grid, axis=1), axis=-1).mean() / PPM
     assert step == pytest.approx(20.0, abs=0.05)
@@ -251,10 +260,17 @@ def test_chessboard_spec(tmp_path: Path) -> None:
 
 def test_other_profile_prints_its_marker_and_colours(tmp_path: Path, capsys) -> None:
     glove = default_glove("left", 170.0, marker=MarkerSpec("DICT_6X6_250", 17, 55.0))
-    colors = np.array([[0, 160, 60], [230, 0, 90], [90, 40, 200], [240, 220, 0],
-                       [0, 190, 230]], dtype=np.uint8)
-    glove = type(glove)(glove.hand, glove.marker, colors, glove.hand_length_mm,
-                        glove.palm_size_mm, glove.wrist_palm_mm)
+    colors = np.array(
+        [[0, 160, 60], [230, 0, 90], [90, 40, 200], [240, 220, 0], [0, 190, 230]], dtype=np.uint8
+    )
+    glove = type(glove)(
+        glove.hand,
+        glove.marker,
+        colors,
+        glove.hand_length_mm,
+        glove.palm_size_mm,
+        glove.wrist_palm_mm,
+    )
     path = tmp_path / "glove.toml"
     save_glove(glove, path)
     out = tmp_path / "kit.pdf"
@@ -290,9 +306,10 @@ def test_png_pages_carry_their_dpi(tmp_path: Path, capsys) -> None:
     assert side_mm(found[0], ppm) == pytest.approx(40.0, abs=0.2)
 
 
-@pytest.mark.parametrize(("paper", "size_mm", "fits"), [
-    ("a4", 126.0, True), ("a4", 128.0, False), ("letter", 128.0, True),
-    ("letter", 132.0, False)])
+@pytest.mark.parametrize(
+    ("paper", "size_mm", "fits"),
+    [("a4", 126.0, True), ("a4", 128.0, False), ("letter", 128.0, True), ("letter", 132.0, False)],
+)
 def test_largest_marker_that_fits(paper: str, size_mm: float, fits: bool) -> None:
     glove = default_glove(marker=MarkerSpec(size_mm=size_mm))
     if fits:
@@ -328,17 +345,21 @@ def _write_big_marker_glove(tmp_path: Path) -> Path:
     return p
 
 
-@pytest.mark.parametrize(("args", "needle"), [
-    (["--paper", "a4", "--out", "{tmp}/no/such/dir/kit.pdf"], "cannot write"),
-    (["--glove", "{big}", "--out", "{tmp}/kit.pdf"], "palm marker"),
-    (["--board", "charuco:10x14:25:18", "--out", "{tmp}/kit.pdf"], "calibration board"),
-    (["--board", "charuco:6x8", "--out", "{tmp}/kit.pdf"], "--board"),
-    (["--out", "{tmp}/kit.jpg"], ".pdf or .png"),
-    (["--out", "{tmp}/kit.png", "--dpi", "5000"], "--dpi"),
-    (["--glove", "{tmp}/missing.toml", "--out", "{tmp}/kit.pdf"], "missing.toml"),
-])
-def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys, args: list[str],
-                                          needle: str) -> None:
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--paper", "a4", "--out", "{tmp}/no/such/dir/kit.pdf"], "cannot write"),
+        (["--glove", "{big}", "--out", "{tmp}/kit.pdf"], "palm marker"),
+        (["--board", "charuco:10x14:25:18", "--out", "{tmp}/kit.pdf"], "calibration board"),
+        (["--board", "charuco:6x8", "--out", "{tmp}/kit.pdf"], "--board"),
+        (["--out", "{tmp}/kit.jpg"], ".pdf or .png"),
+        (["--out", "{tmp}/kit.png", "--dpi", "5000"], "--dpi"),
+        (["--glove", "{tmp}/missing.toml", "--out", "{tmp}/kit.pdf"], "missing.toml"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(
+    tmp_path: Path, capsys, args: list[str], needle: str
+) -> None:
     big = _write_big_marker_glove(tmp_path)
     argv = ["kit"] + [a.format(tmp=tmp_path, big=big) for a in args]
     assert main(argv) == 2
@@ -358,8 +379,9 @@ def test_cli_choices_match_the_kit() -> None:
         assert PAPER_SIZES_MM[name] == size
 
 
-@pytest.mark.parametrize("argv", [["kit", "--paper", "a3", "--out", "k.pdf"],
-                                  ["kit", "--paper", "letter"]])
+@pytest.mark.parametrize(
+    "argv", [["kit", "--paper", "a3", "--out", "k.pdf"], ["kit", "--paper", "letter"]]
+)
 def test_bad_arguments_exit_2(argv: list[str], capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         main(argv)

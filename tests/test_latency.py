@@ -36,7 +36,6 @@ def test_every_output_sends_every_frame_and_reports_its_latency() -> None:
 def test_cli_bench_latency_json(capsys) -> None:
     import json
 
-    assert main(["bench-latency", "--seconds", "0.5", "--recording-frames", "3",
-                 "--json"]) == 0
+    assert main(["bench-latency", "--seconds", "0.5", "--recording-frames", "3", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["format"] == "imageglove-latency" and report["source"]["processed"] == 15

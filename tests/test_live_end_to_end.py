@@ -29,9 +29,16 @@ from pythonosc.osc_bundle import OscBundle  # noqa: E402
 from pythonosc.osc_server import ThreadingOSCUDPServer  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 FRAMES = 24
 FPS = 8.0  # 3 s of recording: time for every receiver to connect while it plays
 
@@ -48,8 +55,7 @@ def recording(tmp_path_factory) -> Path:
 
     folder = tmp_path_factory.mktemp("live") / "frames"
     folder.mkdir()
-    seq = render_sequence("fist", default_camera(), default_glove(), frames=FRAMES, seed=2,
-                          fps=FPS)
+    seq = render_sequence("fist", default_camera(), default_glove(), frames=FRAMES, seed=2, fps=FPS)
     for k, image in enumerate(seq.images):
         cv2.imwrite(str(folder / f"{k:04d}.png"), image)
     return folder
@@ -170,19 +176,24 @@ def browse_view(port: int, seen: dict[str, Any], started: threading.Event) -> No
                 except sync_api.Error:
                     time.sleep(0.05)
             started.set()
-            page.wait_for_function("window.imageglove && window.imageglove.frames >= 3 && "
-                                   "window.imageglove.drawnSeq > 0", timeout=15000)
+            page.wait_for_function(
+                "window.imageglove && window.imageglove.frames >= 3 && "
+                "window.imageglove.drawnSeq > 0",
+                timeout=15000,
+            )
             seen["frames"] = page.evaluate("window.imageglove.frames")
             seen["tip"] = page.evaluate("window.imageglove.jointScreen('index', 3)")
             seen["image_width"] = page.evaluate(
-                "Math.max(...[...document.images].map(i => i.naturalWidth))")
+                "Math.max(...[...document.images].map(i => i.naturalWidth))"
+            )
             seen["last_frame"] = page.evaluate("window.imageglove.last.frame")
         finally:
             browser.close()
 
 
-def test_every_stream_delivers_what_the_pose_file_holds(recording: Path, tmp_path: Path,
-                                                         capsys) -> None:
+def test_every_stream_delivers_what_the_pose_file_holds(
+    recording: Path, tmp_path: Path, capsys
+) -> None:
     osc, vmc = OscReceiver(), VmcReceiver()
     ws_port, view_port = free_port(), free_port()
     ws = WsReceiver(ws_port)
@@ -192,10 +203,25 @@ def test_every_stream_delivers_what_the_pose_file_holds(recording: Path, tmp_pat
     browser.start()
     poses = tmp_path / "poses.jsonl"
     try:
-        code = main(["track", str(recording), "--realtime", "--fps", str(FPS),
-                     "--out", str(poses), "--osc", f"127.0.0.1:{osc.port}",
-                     "--vmc", f"127.0.0.1:{vmc.port}", "--ws", str(ws_port),
-                     "--view", str(view_port)])
+        code = main(
+            [
+                "track",
+                str(recording),
+                "--realtime",
+                "--fps",
+                str(FPS),
+                "--out",
+                str(poses),
+                "--osc",
+                f"127.0.0.1:{osc.port}",
+                "--vmc",
+                f"127.0.0.1:{vmc.port}",
+                "--ws",
+                str(ws_port),
+                "--view",
+                str(view_port),
+            ]
+        )
         out, err = capsys.readouterr()
         browser.join(timeout=30)
         time.sleep(0.3)

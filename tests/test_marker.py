@@ -54,8 +54,14 @@ MIN_OBLIQUITY_DEG = 10.0
 # --------------------------------------------------------------------------- helpers
 
 
-def view(tilt_deg: float, distance_mm: float, *, azimuth_deg: float = 30.0,
-         spin_deg: float = 20.0, offset_mm: tuple[float, float] = (15.0, -10.0)) -> np.ndarray:
+def view(
+    tilt_deg: float,
+    distance_mm: float,
+    *,
+    azimuth_deg: float = 30.0,
+    spin_deg: float = 20.0,
+    offset_mm: tuple[float, float] = (15.0, -10.0),
+) -> np.ndarray:
     """T_camera_palm of a marker facing the camera, tilted by ``tilt_deg`` about an in-plane
     axis at ``azimuth_deg``, turned by ``spin_deg`` about its normal; (4, 4), mm."""
     facing = np.diag([1.0, -1.0, -1.0])  # palm x right, y up the image, z toward the camera
@@ -75,23 +81,31 @@ def obliquity_deg(corners_px: np.ndarray) -> float:
     return float(np.min(np.minimum(a, 90.0 - a)))
 
 
-def oblique_view(camera: CameraModel, tilt_deg: float, distance_mm: float, *,
-                 azimuth_deg: float = 30.0) -> np.ndarray:
+def oblique_view(
+    camera: CameraModel, tilt_deg: float, distance_mm: float, *, azimuth_deg: float = 30.0
+) -> np.ndarray:
     """``view`` with the spin (whole degrees) that keeps the image edges most oblique."""
-    return max((view(tilt_deg, distance_mm, azimuth_deg=azimuth_deg, spin_deg=spin)
-                for spin in range(90)),
-               key=lambda T: obliquity_deg(project_corners(camera, T)))
+    return max(
+        (view(tilt_deg, distance_mm, azimuth_deg=azimuth_deg, spin_deg=spin) for spin in range(90)),
+        key=lambda T: obliquity_deg(project_corners(camera, T)),
+    )
 
 
-def project_corners(camera: CameraModel, T_camera_palm: np.ndarray,
-                    spec: MarkerSpec = SPEC) -> np.ndarray:
+def project_corners(
+    camera: CameraModel, T_camera_palm: np.ndarray, spec: MarkerSpec = SPEC
+) -> np.ndarray:
     """(4, 2) px: where the marker's corners truly are in the image."""
     p_palm = spec.object_points()
     return camera.project(p_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3])
 
 
-def render_texture(camera: CameraModel, T_camera_palm: np.ndarray, texture: np.ndarray,
-                   extent_mm: float, background: float) -> np.ndarray:
+def render_texture(
+    camera: CameraModel,
+    T_camera_palm: np.ndarray,
+    texture: np.ndarray,
+    extent_mm: float,
+    background: float,
+) -> np.ndarray:
     """Image of a square ``texture`` lying on the palm plane: the texture point-sampled at
     the centres of the ×``SUPERSAMPLE`` grid, then ``SUPERSAMPLE``² blocks averaged.
 
@@ -105,12 +119,17 @@ def render_texture(camera: CameraModel, T_camera_palm: np.ndarray, texture: np.n
     # Fine-pixel box around the texture's outline (densely sampled: distortion bends it).
     s = np.linspace(-0.5, 0.5, 33) * extent_mm
     h = np.full_like(s, extent_mm / 2.0)
-    outline = np.concatenate([np.column_stack([s, h]), np.column_stack([s, -h]),
-                              np.column_stack([h, s]), np.column_stack([-h, s])])
+    outline = np.concatenate(
+        [
+            np.column_stack([s, h]),
+            np.column_stack([s, -h]),
+            np.column_stack([h, s]),
+            np.column_stack([-h, s]),
+        ]
+    )
     uv = fine.project(np.column_stack([outline, np.zeros(len(outline))]) @ R.T + t)
     lo = np.maximum(np.floor(uv.min(axis=0) / k).astype(int) - 2, 0)
-    hi = np.minimum(np.ceil(uv.max(axis=0) / k).astype(int) + 2,
-                    [camera.width, camera.height])
+    hi = np.minimum(np.ceil(uv.max(axis=0) / k).astype(int) + 2, [camera.width, camera.height])
     us, vs = np.meshgrid(np.arange(lo[0] * k, hi[0] * k), np.arange(lo[1] * k, hi[1] * k))
     xy = fine.normalized(np.column_stack([us.ravel(), vs.ravel()]).astype(np.float64))
     rays = np.column_stack([xy, np.ones(len(xy))])
@@ -127,22 +146,27 @@ def render_texture(camera: CameraModel, T_camera_palm: np.ndarray, texture: np.n
     bh, bw = hi[1] - lo[1], hi[0] - lo[0]
     image = np.full((camera.height, camera.width), background)
     # Block means of k×k fine pixels: cv2.resize(..., INTER_AREA) for an integer factor.
-    image[lo[1]:hi[1], lo[0]:hi[0]] = values.reshape(bh, k, bw, k).mean(axis=(1, 3))
+    image[lo[1] : hi[1], lo[0] : hi[0]] = values.reshape(bh, k, bw, k).mean(axis=(1, 3))
     return image
 
 
 def marker_texture(spec: MarkerSpec, quiet_cells: int = QUIET_CELLS) -> tuple[np.ndarray, float]:
     """The printed marker with its white margin, in grey levels, and its extent in mm."""
     n = cells_per_side(spec)
-    bits = cv2.aruco.generateImageMarker(aruco_dictionary(spec), spec.marker_id, n,
-                                         borderBits=1)
+    bits = cv2.aruco.generateImageMarker(aruco_dictionary(spec), spec.marker_id, n, borderBits=1)
     bits = np.pad(bits, quiet_cells, constant_values=255)
     return np.where(bits > 127, LIGHT, DARK), spec.size_mm * (n + 2 * quiet_cells) / n
 
 
-def marker_frame(camera: CameraModel, T_camera_palm: np.ndarray, rng: np.random.Generator,
-                 *, spec: MarkerSpec = SPEC, blur_px: float = 0.0,
-                 noise: float = 2.0) -> np.ndarray:
+def marker_frame(
+    camera: CameraModel,
+    T_camera_palm: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    spec: MarkerSpec = SPEC,
+    blur_px: float = 0.0,
+    noise: float = 2.0,
+) -> np.ndarray:
     """(H, W) uint8 frame of the marker: exact area sampling, optional Gaussian blur
     (symmetric, so it does not move edges), Gaussian sensor noise, rounding."""
     texture, extent = marker_texture(spec)
@@ -165,12 +189,17 @@ def angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     return math.degrees(rotation_angle_rad(R_a, R_b))
 
 
-def ippe_solutions(corners: np.ndarray, camera: CameraModel,
-                   spec: MarkerSpec = SPEC) -> list[np.ndarray]:
+def ippe_solutions(
+    corners: np.ndarray, camera: CameraModel, spec: MarkerSpec = SPEC
+) -> list[np.ndarray]:
     """Both IPPE_SQUARE poses as (4, 4) transforms, straight from OpenCV."""
     _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-        spec.object_points(), corners, camera.camera_matrix, camera.dist_coeffs,
-        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        spec.object_points(),
+        corners,
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
     out = []
     for r, t in zip(rvecs, tvecs, strict=True):
         T = np.eye(4)
@@ -181,9 +210,14 @@ def ippe_solutions(corners: np.ndarray, camera: CameraModel,
 
 
 CORNER_VIEWS = [  # tilt deg, distance mm, blur px, azimuth of the tilt axis deg
-    (0.0, 300.0, 0.0, 0.0), (0.0, 800.0, 0.6, 0.0), (20.0, 500.0, 0.0, 45.0),
-    (40.0, 300.0, 0.6, 120.0), (40.0, 800.0, 0.0, 200.0), (60.0, 300.0, 0.0, 300.0),
-    (60.0, 500.0, 0.6, 75.0), (60.0, 800.0, 0.0, 160.0),
+    (0.0, 300.0, 0.0, 0.0),
+    (0.0, 800.0, 0.6, 0.0),
+    (20.0, 500.0, 0.0, 45.0),
+    (40.0, 300.0, 0.6, 120.0),
+    (40.0, 800.0, 0.0, 200.0),
+    (60.0, 300.0, 0.0, 300.0),
+    (60.0, 500.0, 0.6, 75.0),
+    (60.0, 800.0, 0.0, 160.0),
 ]
 
 
@@ -206,8 +240,9 @@ def test_renderer_pins_pixel_centres(tilt_deg: float, distance_mm: float) -> Non
     x, y = quad[:, 0], quad[:, 1]
     cross = x * np.roll(y, -1) - np.roll(x, -1) * y
     area = cross.sum() / 2.0
-    quad_centroid = np.array([((x + np.roll(x, -1)) * cross).sum(),
-                              ((y + np.roll(y, -1)) * cross).sum()]) / (6.0 * area)
+    quad_centroid = np.array(
+        [((x + np.roll(x, -1)) * cross).sum(), ((y + np.roll(y, -1)) * cross).sum()]
+    ) / (6.0 * area)
     np.testing.assert_allclose(mass, abs(area), rtol=1e-3)
     np.testing.assert_allclose(centroid, quad_centroid, atol=0.01)  # px
 
@@ -216,9 +251,13 @@ def test_renderer_pins_pixel_centres(tilt_deg: float, distance_mm: float) -> Non
 
 
 @pytest.mark.parametrize("tilt_deg, distance_mm, blur_px, azimuth_deg", CORNER_VIEWS)
-def test_refined_corners_match_projection(rng: np.random.Generator, tilt_deg: float,
-                                          distance_mm: float, blur_px: float,
-                                          azimuth_deg: float) -> None:
+def test_refined_corners_match_projection(
+    rng: np.random.Generator,
+    tilt_deg: float,
+    distance_mm: float,
+    blur_px: float,
+    azimuth_deg: float,
+) -> None:
     camera = default_camera()
     T = oblique_view(camera, tilt_deg, distance_mm, azimuth_deg=azimuth_deg)
     truth = project_corners(camera, T)
@@ -248,8 +287,9 @@ def test_unrefined_corners_lie_inside_the_outline(rng: np.random.Generator) -> N
 def test_refined_corners_with_lens_distortion(rng: np.random.Generator) -> None:
     # Barrel distortion bends the marker's edges; the lines are fitted after undistortion.
     base = default_camera()
-    camera = CameraModel(base.camera_matrix, np.array([-0.4, 0.12, 0.001, -0.0005, 0.0]),
-                         base.width, base.height)
+    camera = CameraModel(
+        base.camera_matrix, np.array([-0.4, 0.12, 0.001, -0.0005, 0.0]), base.width, base.height
+    )
     T = view(30.0, 350.0, offset_mm=(160.0, 105.0))  # near the image's corner
     truth = project_corners(camera, T)
     frame = marker_frame(camera, T, rng)
@@ -258,8 +298,9 @@ def test_refined_corners_with_lens_distortion(rng: np.random.Generator) -> None:
     error = np.linalg.norm(pose.corners_px - truth, axis=1).max()
     assert error < CORNER_TOL_PX
     # Straight lines fitted in the distorted image, as if the lens were perfect, do worse.
-    naive = refine_corners(frame, detect_corners(frame, make_aruco_detector(SPEC), 0),
-                           base, cells=cells_per_side(SPEC))
+    naive = refine_corners(
+        frame, detect_corners(frame, make_aruco_detector(SPEC), 0), base, cells=cells_per_side(SPEC)
+    )
     assert np.linalg.norm(naive - truth, axis=1).max() > 3 * error
 
 
@@ -278,28 +319,33 @@ def test_reprojection_error_matches_opencv(rng: np.random.Generator) -> None:
     T = view(30.0, 450.0)
     # ArUco's corners' own pose: with track_partial the detector refines it on the
     # printed pattern's edges (test_marker_tracking), off OpenCV's IPPE minimum.
-    pose = MarkerDetector(SPEC, camera, track_partial=False).detect(
-        marker_frame(camera, T, rng))
+    pose = MarkerDetector(SPEC, camera, track_partial=False).detect(marker_frame(camera, T, rng))
     assert pose is not None
     rvec = cv2.Rodrigues(pose.R_camera_palm)[0]
-    projected, _ = cv2.projectPoints(SPEC.object_points(), rvec, pose.t_camera_palm_mm,
-                                     camera.camera_matrix, camera.dist_coeffs)
+    projected, _ = cv2.projectPoints(
+        SPEC.object_points(), rvec, pose.t_camera_palm_mm, camera.camera_matrix, camera.dist_coeffs
+    )
     residual = projected.reshape(4, 2) - pose.corners_px
     rms = math.sqrt(np.mean(np.sum(residual**2, axis=1)))
     np.testing.assert_allclose(pose.reprojection_error_px, rms, rtol=1e-9)
     assert rms < 0.1  # px
     # OpenCV's own error for the chosen solution is per coordinate: ours is sqrt(2) times it.
     _, _, _, cv_errors = cv2.solvePnPGeneric(
-        SPEC.object_points(), pose.corners_px, camera.camera_matrix, camera.dist_coeffs,
-        flags=cv2.SOLVEPNP_IPPE_SQUARE)
-    np.testing.assert_allclose(pose.reprojection_error_px, math.sqrt(2) * cv_errors.min(),
-                               rtol=1e-6)
+        SPEC.object_points(),
+        pose.corners_px,
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
+    np.testing.assert_allclose(
+        pose.reprojection_error_px, math.sqrt(2) * cv_errors.min(), rtol=1e-6
+    )
 
 
-@pytest.mark.parametrize("tilt_deg, distance_mm", [(25.0, 300.0), (35.0, 450.0),
-                                                   (45.0, 600.0), (60.0, 400.0)])
-def test_pose_matches_truth(rng: np.random.Generator, tilt_deg: float,
-                            distance_mm: float) -> None:
+@pytest.mark.parametrize(
+    "tilt_deg, distance_mm", [(25.0, 300.0), (35.0, 450.0), (45.0, 600.0), (60.0, 400.0)]
+)
+def test_pose_matches_truth(rng: np.random.Generator, tilt_deg: float, distance_mm: float) -> None:
     camera = default_camera()
     T = oblique_view(camera, tilt_deg, distance_mm, azimuth_deg=rng.uniform(0.0, 360.0))
     pose = MarkerDetector(SPEC, camera).detect(marker_frame(camera, T, rng, blur_px=0.5))
@@ -311,17 +357,24 @@ def test_pose_matches_truth(rng: np.random.Generator, tilt_deg: float,
 
 def test_exact_corners_give_opencvs_pose_with_distortion() -> None:
     base = default_camera()
-    camera = CameraModel(base.camera_matrix, np.array([-0.2, 0.05, 0.0, 0.0, 0.0]),
-                         base.width, base.height)
+    camera = CameraModel(
+        base.camera_matrix, np.array([-0.2, 0.05, 0.0, 0.0, 0.0]), base.width, base.height
+    )
     T = view(40.0, 400.0, offset_mm=(-80.0, 50.0))
     rvec = cv2.Rodrigues(T[:3, :3])[0]
-    corners, _ = cv2.projectPoints(SPEC.object_points(), rvec, T[:3, 3],
-                                   camera.camera_matrix, camera.dist_coeffs)
+    corners, _ = cv2.projectPoints(
+        SPEC.object_points(), rvec, T[:3, 3], camera.camera_matrix, camera.dist_coeffs
+    )
     pose = estimate_pose(corners.reshape(4, 2), SPEC, camera)
     np.testing.assert_allclose(pose.t_camera_palm_mm, T[:3, 3], atol=1e-6)  # mm
     assert rotation_angle_rad(pose.R_camera_palm, T[:3, :3]) < 1e-8
-    ok, r_cv, t_cv = cv2.solvePnP(SPEC.object_points(), corners, camera.camera_matrix,
-                                  camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    ok, r_cv, t_cv = cv2.solvePnP(
+        SPEC.object_points(),
+        corners,
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
     assert ok
     np.testing.assert_allclose(pose.t_camera_palm_mm, t_cv.ravel(), atol=1e-6)
     assert pose.reprojection_error_px < 1e-6
@@ -342,8 +395,10 @@ def test_previous_pose_keeps_the_mirror_away(rng: np.random.Generator) -> None:
     poses = wobble(60, 12.0, 800.0)
     corners = [project_corners(camera, T) + rng.normal(0.0, 0.1, (4, 2)) for T in poses]
 
-    alone = [angle_deg(estimate_pose(c, SPEC, camera).R_camera_palm, T[:3, :3])
-             for c, T in zip(corners, poses, strict=True)]
+    alone = [
+        angle_deg(estimate_pose(c, SPEC, camera).R_camera_palm, T[:3, :3])
+        for c, T in zip(corners, poses, strict=True)
+    ]
     assert max(alone) > 15.0, "the sequence must be ambiguous for this test to mean anything"
 
     # Start from a pose known from an earlier, unambiguous frame.
@@ -370,13 +425,21 @@ def test_clear_geometry_overrides_previous(rng: np.random.Generator) -> None:
 def test_ambiguity_ratio_and_error_against_both_solutions(rng: np.random.Generator) -> None:
     camera = default_camera()
     for _ in range(40):
-        T = view(rng.uniform(0.0, 60.0), rng.uniform(250.0, 900.0),
-                 azimuth_deg=rng.uniform(0.0, 360.0), spin_deg=rng.uniform(0.0, 360.0))
+        T = view(
+            rng.uniform(0.0, 60.0),
+            rng.uniform(250.0, 900.0),
+            azimuth_deg=rng.uniform(0.0, 360.0),
+            spin_deg=rng.uniform(0.0, 360.0),
+        )
         corners = project_corners(camera, T) + rng.normal(0.0, 0.2, (4, 2))
         pose = estimate_pose(corners, SPEC, camera)
         _, _, _, cv_errors = cv2.solvePnPGeneric(
-            SPEC.object_points(), corners, camera.camera_matrix, camera.dist_coeffs,
-            flags=cv2.SOLVEPNP_IPPE_SQUARE)
+            SPEC.object_points(),
+            corners,
+            camera.camera_matrix,
+            camera.dist_coeffs,
+            flags=cv2.SOLVEPNP_IPPE_SQUARE,
+        )
         e = math.sqrt(2) * np.sort(cv_errors.ravel())  # OpenCV's RMS is per coordinate
         assert pose.ambiguity_ratio >= 1.0
         np.testing.assert_allclose(pose.ambiguity_ratio, e[1] / e[0], rtol=1e-6)
@@ -392,12 +455,17 @@ def test_detector_disambiguates_with_the_pose_it_holds(rng: np.random.Generator)
     assert first is not None
     # An ambiguous view: the mirror (the worse solution) reprojects within the floor too.
     _, _, _, cv_errors = cv2.solvePnPGeneric(
-        SPEC.object_points(), first.corners_px, camera.camera_matrix, camera.dist_coeffs,
-        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        SPEC.object_points(),
+        first.corners_px,
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
     assert math.sqrt(2) * cv_errors.max() < AMBIGUITY_FLOOR_PX  # OpenCV's RMS is per axis
     truth_pose = MarkerPose(T, first.corners_px, 0.0, 1.0)
-    mirror = max(ippe_solutions(first.corners_px, camera),
-                 key=lambda S: angle_deg(S[:3, :3], T[:3, :3]))
+    mirror = max(
+        ippe_solutions(first.corners_px, camera), key=lambda S: angle_deg(S[:3, :3], T[:3, :3])
+    )
     mirror_pose = MarkerPose(mirror, first.corners_px, 0.0, 1.0)
 
     for told, other in ((mirror_pose, truth_pose), (truth_pose, mirror_pose)):
@@ -433,8 +501,9 @@ UNREFINED_BIAS_PX = 0.5
 
 @pytest.mark.realdata
 @pytest.mark.parametrize("image_name", ["singlemarkersoriginal.jpg", "choriginal.jpg"])
-def test_real_photo_finds_every_reference_marker(aruco_photos: tuple[Path, dict],
-                                                 image_name: str) -> None:
+def test_real_photo_finds_every_reference_marker(
+    aruco_photos: tuple[Path, dict], image_name: str
+) -> None:
     folder, reference = aruco_photos
     gray = cv2.imread(str(folder / image_name), cv2.IMREAD_GRAYSCALE)
     assert gray is not None
@@ -460,19 +529,23 @@ def test_real_charuco_board_corners_are_coplanar(aruco_photos: tuple[Path, dict]
     # square wide, ids 0..16 on the white squares. A flat board maps to the image by a
     # homography: corners that follow the marker outlines fit it better than the gold.
     folder, reference = aruco_photos
-    gold = {int(k): np.array(v, dtype=np.float64)
-            for k, v in reference["images"]["choriginal.jpg"].items()}
+    gold = {
+        int(k): np.array(v, dtype=np.float64)
+        for k, v in reference["images"]["choriginal.jpg"].items()
+    }
     gray = cv2.imread(str(folder / "choriginal.jpg"), cv2.IMREAD_GRAYSCALE)
     assert gray is not None
     camera = default_camera(gray.shape[1], gray.shape[0])
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, reference["dictionary"]))
     board = cv2.aruco.CharucoBoard((5, 7), 1.0, 0.5, dictionary)
-    board_xy = {int(i): p[:, :2] for i, p in zip(board.getIds().ravel(), board.getObjPoints(),
-                                                  strict=True)}
+    board_xy = {
+        int(i): p[:, :2] for i, p in zip(board.getIds().ravel(), board.getObjPoints(), strict=True)
+    }
     refined = {}
     for marker_id in gold:
-        pose = MarkerDetector(MarkerSpec(reference["dictionary"], marker_id, 20.0),
-                              camera).detect(gray)
+        pose = MarkerDetector(MarkerSpec(reference["dictionary"], marker_id, 20.0), camera).detect(
+            gray
+        )
         assert pose is not None
         refined[marker_id] = pose.corners_px
 
@@ -490,13 +563,16 @@ def test_real_charuco_board_corners_are_coplanar(aruco_photos: tuple[Path, dict]
 # --------------------------------------------------------------------------- bad input
 
 
-@pytest.mark.parametrize("frame, message", [
-    (np.zeros((480, 640), np.float32), "uint8"),
-    (np.zeros((480, 640, 4), np.uint8), "shape"),
-    (np.zeros((240, 320), np.uint8), "camera model is 640x480"),
-    (np.zeros((480, 640, 3, 1), np.uint8), "shape"),
-    ([[0, 0], [0, 0]], "NumPy array"),
-])
+@pytest.mark.parametrize(
+    "frame, message",
+    [
+        (np.zeros((480, 640), np.float32), "uint8"),
+        (np.zeros((480, 640, 4), np.uint8), "shape"),
+        (np.zeros((240, 320), np.uint8), "camera model is 640x480"),
+        (np.zeros((480, 640, 3, 1), np.uint8), "shape"),
+        ([[0, 0], [0, 0]], "NumPy array"),
+    ],
+)
 def test_bad_frames_are_rejected(frame: object, message: str) -> None:
     detector = MarkerDetector(SPEC, default_camera())
     with pytest.raises(InputError, match=message):
@@ -525,11 +601,12 @@ def test_no_marker_gives_none(rng: np.random.Generator) -> None:
 def test_largest_copy_of_the_id_wins() -> None:
     camera = default_camera()
     texture, extent = marker_texture(SPEC)
-    near, far = view(20.0, 300.0, offset_mm=(-40.0, 0.0)), view(20.0, 600.0,
-                                                                 offset_mm=(120.0, 0.0))
+    near, far = view(20.0, 300.0, offset_mm=(-40.0, 0.0)), view(20.0, 600.0, offset_mm=(120.0, 0.0))
     # Drawn on white paper, so that each marker keeps its white margin in the other's image.
-    image = np.minimum(render_texture(camera, near, texture, extent, LIGHT),
-                       render_texture(camera, far, texture, extent, LIGHT))
+    image = np.minimum(
+        render_texture(camera, near, texture, extent, LIGHT),
+        render_texture(camera, far, texture, extent, LIGHT),
+    )
     gray = np.rint(image).astype(np.uint8)
     aruco = make_aruco_detector(SPEC)
     assert aruco.detectMarkers(gray)[1].ravel().tolist().count(0) == 2  # both seen
@@ -541,43 +618,56 @@ def test_largest_copy_of_the_id_wins() -> None:
 def test_single_threshold_window_still_detects(rng: np.random.Generator) -> None:
     camera = default_camera()
     T = view(30.0, 500.0)
-    pose = MarkerDetector(SPEC, camera, threshold_window_px=9).detect(
-        marker_frame(camera, T, rng))
+    pose = MarkerDetector(SPEC, camera, threshold_window_px=9).detect(marker_frame(camera, T, rng))
     assert pose is not None
-    assert np.linalg.norm(pose.corners_px - project_corners(camera, T), axis=1).max() \
-        < CORNER_TOL_PX
+    assert (
+        np.linalg.norm(pose.corners_px - project_corners(camera, T), axis=1).max() < CORNER_TOL_PX
+    )
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"refine": "edges"}, "CornerRefinement"),
-    ({"ambiguity_ratio_max": 0.5}, "ambiguity_ratio_max"),
-    ({"ambiguity_floor_px": -1.0}, "ambiguity_floor_px"),
-    ({"threshold_window_px": 4}, "odd"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"refine": "edges"}, "CornerRefinement"),
+        ({"ambiguity_ratio_max": 0.5}, "ambiguity_ratio_max"),
+        ({"ambiguity_floor_px": -1.0}, "ambiguity_floor_px"),
+        ({"threshold_window_px": 4}, "odd"),
+    ],
+)
 def test_bad_detector_options_are_rejected(kwargs: dict, message: str) -> None:
     with pytest.raises(InputError, match=message):
         MarkerDetector(SPEC, default_camera(), **kwargs)
 
 
-@pytest.mark.parametrize("fields, message", [
-    ({"T_camera_palm": np.eye(3)}, "4x4"),
-    ({"corners_px": np.zeros((3, 2))}, "corners_px"),
-    ({"ambiguity_ratio": 0.9}, "ambiguity_ratio"),
-    ({"reprojection_error_px": math.nan}, "reprojection_error_px"),
-])
+@pytest.mark.parametrize(
+    "fields, message",
+    [
+        ({"T_camera_palm": np.eye(3)}, "4x4"),
+        ({"corners_px": np.zeros((3, 2))}, "corners_px"),
+        ({"ambiguity_ratio": 0.9}, "ambiguity_ratio"),
+        ({"reprojection_error_px": math.nan}, "reprojection_error_px"),
+    ],
+)
 def test_marker_pose_validates(fields: dict, message: str) -> None:
-    good = {"T_camera_palm": np.eye(4), "corners_px": np.zeros((4, 2)),
-            "reprojection_error_px": 0.1, "ambiguity_ratio": 2.0}
+    good = {
+        "T_camera_palm": np.eye(4),
+        "corners_px": np.zeros((4, 2)),
+        "reprojection_error_px": 0.1,
+        "ambiguity_ratio": 2.0,
+    }
     with pytest.raises(InputError, match=message):
         MarkerPose(**{**good, **fields})
 
 
-def test_search_near_last_corners_then_the_whole_frame(rng: np.random.Generator,
-                                                       monkeypatch) -> None:
+def test_search_near_last_corners_then_the_whole_frame(
+    rng: np.random.Generator, monkeypatch
+) -> None:
     camera = default_camera()
     detector = MarkerDetector(SPEC, camera)
-    frames = [marker_frame(camera, view(20.0, 450.0, offset_mm=off), rng)
-              for off in ((0.0, 0.0), (8.0, 5.0), (-150.0, -90.0))]
+    frames = [
+        marker_frame(camera, view(20.0, 450.0, offset_mm=off), rng)
+        for off in ((0.0, 0.0), (8.0, 5.0), (-150.0, -90.0))
+    ]
     calls: list[tuple[int, int]] = []
     real = marker_module.detect_corners
 
@@ -596,5 +686,8 @@ def test_search_near_last_corners_then_the_whole_frame(rng: np.random.Generator,
     np.testing.assert_allclose(near.corners_px, full.corners_px, atol=1e-9)
     far = detector.detect(frames[2])  # a jump out of the region: the whole frame again
     assert far is not None and calls[-1] == (camera.height, camera.width)
-    np.testing.assert_allclose(far.corners_px, project_corners(
-        camera, view(20.0, 450.0, offset_mm=(-150.0, -90.0)), SPEC), atol=0.2)
+    np.testing.assert_allclose(
+        far.corners_px,
+        project_corners(camera, view(20.0, 450.0, offset_mm=(-150.0, -90.0)), SPEC),
+        atol=0.2,
+    )

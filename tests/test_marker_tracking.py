@@ -63,9 +63,14 @@ LEVELS = PrintLevels(DARK, LIGHT)
 # --------------------------------------------------------------------------- helpers
 
 
-def covered_frame(T_camera_palm: np.ndarray, rng: np.random.Generator,
-                  occluders_palm: list[np.ndarray], level: float, *,
-                  noise: float = 2.0) -> tuple[np.ndarray, float]:
+def covered_frame(
+    T_camera_palm: np.ndarray,
+    rng: np.random.Generator,
+    occluders_palm: list[np.ndarray],
+    level: float,
+    *,
+    noise: float = 2.0,
+) -> tuple[np.ndarray, float]:
     """(H, W) uint8 frame of the marker at ``T_camera_palm`` with each polygon of
     ``occluders_palm`` ((K, 2) mm, palm plane, in front of the print) painted ``level``,
     and the fraction of the printed square they cover (pixel count)."""
@@ -98,24 +103,29 @@ def band(depth_mm: float, direction: tuple[float, float]) -> np.ndarray:
     half = SPEC.size_mm / 2.0
     reach = half * np.abs(d).sum()  # the square's extent along d
     start, far = reach - depth_mm, 4.0 * SPEC.size_mm
-    return np.array([start * d + far * n, start * d - far * n, far * d - far * n,
-                     far * d + far * n])
+    return np.array(
+        [start * d + far * n, start * d - far * n, far * d - far * n, far * d + far * n]
+    )
 
 
 def disc(centre_mm: tuple[float, float], radius_mm: float) -> np.ndarray:
     a = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
-    return np.column_stack([centre_mm[0] + radius_mm * np.cos(a),
-                            centre_mm[1] + radius_mm * np.sin(a)])
+    return np.column_stack(
+        [centre_mm[0] + radius_mm * np.cos(a), centre_mm[1] + radius_mm * np.sin(a)]
+    )
 
 
 def errors(pose: MarkerPose, T_camera_palm: np.ndarray) -> tuple[float, float]:
     """Position error (mm) of the marker's centre and rotation error (degrees)."""
-    return (float(np.linalg.norm(pose.t_camera_palm_mm - T_camera_palm[:3, 3])),
-            angle_deg(pose.R_camera_palm, T_camera_palm[:3, :3]))
+    return (
+        float(np.linalg.norm(pose.t_camera_palm_mm - T_camera_palm[:3, 3])),
+        angle_deg(pose.R_camera_palm, T_camera_palm[:3, :3]),
+    )
 
 
-def nudged(T_camera_palm: np.ndarray, rng: np.random.Generator, *, shift_mm: float,
-           turn_deg: float) -> np.ndarray:
+def nudged(
+    T_camera_palm: np.ndarray, rng: np.random.Generator, *, shift_mm: float, turn_deg: float
+) -> np.ndarray:
     """``T_camera_palm`` moved ``shift_mm`` in the marker's plane and turned ``turn_deg``
     about a random axis through its centre."""
     axis = rng.normal(size=3)
@@ -130,15 +140,17 @@ def nudged(T_camera_palm: np.ndarray, rng: np.random.Generator, *, shift_mm: flo
 # --------------------------------------------------------------------------- the pattern
 
 
-@pytest.mark.parametrize("spec", [SPEC, MarkerSpec("DICT_6X6_250", 11, 20.0),
-                                  MarkerSpec("DICT_APRILTAG_36h11", 3, 55.0)])
+@pytest.mark.parametrize(
+    "spec", [SPEC, MarkerSpec("DICT_6X6_250", 11, 20.0), MarkerSpec("DICT_APRILTAG_36h11", 3, 55.0)]
+)
 def test_pattern_edges_separate_ink_from_paper(spec: MarkerSpec) -> None:
     # Read every model point off the dictionary's own image of the marker, 20 px a cell,
     # with a one-cell white margin.
     pattern = marker_pattern(spec)
     n, k = cells_per_side(spec), 20
-    image = cv2.aruco.generateImageMarker(aruco_dictionary(spec), spec.marker_id, n * k,
-                                          borderBits=1)
+    image = cv2.aruco.generateImageMarker(
+        aruco_dictionary(spec), spec.marker_id, n * k, borderBits=1
+    )
     image = np.pad(image, k, constant_values=255)
 
     def read(p_palm: np.ndarray) -> np.ndarray:
@@ -149,12 +161,11 @@ def test_pattern_edges_separate_ink_from_paper(spec: MarkerSpec) -> None:
     step = 0.25 * pattern.cell_mm * pattern.edge_normals_palm
     assert np.all(read(pattern.edge_points_palm - step) == 0)  # ink on the dark side
     assert np.all(read(pattern.edge_points_palm + step) == 255)  # paper on the light side
-    np.testing.assert_array_equal(read(pattern.cell_points_palm) == 255,
-                                  pattern.cell_points_white)
-    np.testing.assert_allclose(np.sum(pattern.edge_normals_palm * pattern.edge_tangents_palm,
-                                      axis=1), 0.0)
-    on_outline = np.isclose(np.abs(pattern.edge_points_palm[:, :2]),
-                            spec.size_mm / 2.0).any(axis=1)
+    np.testing.assert_array_equal(read(pattern.cell_points_palm) == 255, pattern.cell_points_white)
+    np.testing.assert_allclose(
+        np.sum(pattern.edge_normals_palm * pattern.edge_tangents_palm, axis=1), 0.0
+    )
+    on_outline = np.isclose(np.abs(pattern.edge_points_palm[:, :2]), spec.size_mm / 2.0).any(axis=1)
     np.testing.assert_array_equal(pattern.edge_outline, on_outline)
     np.testing.assert_array_equal(pattern.corners_palm, spec.object_points())
     assert len(pattern.feature_points_palm) >= 4
@@ -163,8 +174,9 @@ def test_pattern_edges_separate_ink_from_paper(spec: MarkerSpec) -> None:
 
 def test_print_levels_read_ink_and_paper(rng: np.random.Generator) -> None:
     T = view(30.0, 450.0)
-    levels = print_levels(marker_frame(default_camera(), T, rng), marker_pattern(SPEC), T,
-                          default_camera())
+    levels = print_levels(
+        marker_frame(default_camera(), T, rng), marker_pattern(SPEC), T, default_camera()
+    )
     assert levels is not None
     np.testing.assert_allclose([levels.ink, levels.paper], [DARK, LIGHT], atol=3.0)
 
@@ -172,10 +184,12 @@ def test_print_levels_read_ink_and_paper(rng: np.random.Generator) -> None:
 # --------------------------------------------------------------------------- the fit
 
 
-@pytest.mark.parametrize("tilt_deg, distance_mm", [(0.0, 350.0), (25.0, 450.0),
-                                                   (45.0, 400.0), (35.0, 650.0)])
-def test_fit_converges_from_a_nearby_start(rng: np.random.Generator, tilt_deg: float,
-                                           distance_mm: float) -> None:
+@pytest.mark.parametrize(
+    "tilt_deg, distance_mm", [(0.0, 350.0), (25.0, 450.0), (45.0, 400.0), (35.0, 650.0)]
+)
+def test_fit_converges_from_a_nearby_start(
+    rng: np.random.Generator, tilt_deg: float, distance_mm: float
+) -> None:
     camera = default_camera()
     pattern = marker_pattern(SPEC)
     T = view(tilt_deg, distance_mm)
@@ -183,8 +197,7 @@ def test_fit_converges_from_a_nearby_start(rng: np.random.Generator, tilt_deg: f
     start = nudged(T, rng, shift_mm=0.3 * pattern.cell_mm, turn_deg=3.0)
     fit = fit_pattern_pose(frame, pattern, camera, start, LEVELS)
     assert fit is not None and accept_pattern_fit(fit)
-    position_mm, rotation_deg = errors(MarkerPose(fit.T_camera_palm, np.zeros((4, 2)), 0.0,
-                                                  1.0), T)
+    position_mm, rotation_deg = errors(MarkerPose(fit.T_camera_palm, np.zeros((4, 2)), 0.0, 1.0), T)
     assert position_mm < 0.005 * distance_mm
     assert rotation_deg < 0.5
     assert fit.inlier_count == fit.found_count == len(pattern.edge_points_palm)
@@ -215,24 +228,34 @@ def test_fit_leaves_a_marker_shifted_by_cells_unaccepted(rng: np.random.Generato
 
 
 FINGERS = [  # depth of the band over the 40 mm marker (mm), the side it comes from, grey
-    (8.0, (0.0, 1.0), CLOTH), (14.0, (0.0, 1.0), CLOTH), (20.0, (0.0, 1.0), CLOTH),
-    (14.0, (1.0, 0.0), CLOTH), (20.0, (-1.0, 0.0), BACKGROUND), (24.0, (1.0, 1.0), CLOTH),
+    (8.0, (0.0, 1.0), CLOTH),
+    (14.0, (0.0, 1.0), CLOTH),
+    (20.0, (0.0, 1.0), CLOTH),
+    (14.0, (1.0, 0.0), CLOTH),
+    (20.0, (-1.0, 0.0), BACKGROUND),
+    (24.0, (1.0, 1.0), CLOTH),
     (28.0, (-1.0, -1.0), BACKGROUND),
 ]
 
 
 @pytest.mark.parametrize("depth_mm, side, level", FINGERS)
 @pytest.mark.parametrize("tilt_deg, distance_mm", [(20.0, 350.0), (30.0, 450.0)])
-def test_tracking_through_a_covering_finger(rng: np.random.Generator, depth_mm: float,
-                                           side: tuple[float, float], level: float,
-                                           tilt_deg: float, distance_mm: float) -> None:
+def test_tracking_through_a_covering_finger(
+    rng: np.random.Generator,
+    depth_mm: float,
+    side: tuple[float, float],
+    level: float,
+    tilt_deg: float,
+    distance_mm: float,
+) -> None:
     camera = default_camera()
     T0 = view(tilt_deg, distance_mm)
     T1 = view(tilt_deg + 1.0, distance_mm + 3.0, azimuth_deg=33.0, offset_mm=(16.0, -9.0))
     frame, covered = covered_frame(T1, rng, [band(depth_mm, side)], level)
     assert 0.15 <= covered <= 0.55
-    assert MarkerDetector(SPEC, camera, track_partial=False).detect(frame) is None, \
+    assert MarkerDetector(SPEC, camera, track_partial=False).detect(frame) is None, (
         "ArUco must lose this marker for the test to mean anything"
+    )
 
     detector = MarkerDetector(SPEC, camera)
     first = detector.detect(marker_frame(camera, T0, rng))
@@ -248,16 +271,16 @@ def test_tracking_through_a_covering_finger(rng: np.random.Generator, depth_mm: 
     np.testing.assert_allclose(pose.corners_px, project_corners(camera, T1), atol=0.3)
 
 
-def test_tracking_a_covered_marker_for_many_frames_does_not_drift(
-        rng: np.random.Generator) -> None:
+def test_tracking_a_covered_marker_for_many_frames_does_not_drift(rng: np.random.Generator) -> None:
     # 40 frames nodding 3° a frame at 500 mm with a finger over a third to a half of the
     # marker: no detection to lean on and no drift; then the uncovered marker is detected.
     # Where the tilt turns about an axis the visible strip hardly constrains, the fit's
     # rotation uncertainty exceeds MAX_ROTATION_STD_RAD and the answer is None (3 frames).
     camera = default_camera()
     detector = MarkerDetector(SPEC, camera)
-    poses = [view(15.0, 500.0, azimuth_deg=3.0 * i, offset_mm=(15.0 + 0.5 * i, -10.0))
-             for i in range(42)]
+    poses = [
+        view(15.0, 500.0, azimuth_deg=3.0 * i, offset_mm=(15.0 + 0.5 * i, -10.0)) for i in range(42)
+    ]
     assert detector.detect(marker_frame(camera, poses[0], rng)) is not None
     tracked, worst_mm, worst_deg = 0, 0.0, 0.0
     for i, T in enumerate(poses[1:-1], start=1):
@@ -304,8 +327,9 @@ def test_a_fully_covered_marker_gives_none(rng: np.random.Generator) -> None:
     assert detector.detect(marker_frame(camera, T, rng)) is not None
     whole = band(SPEC.size_mm * 1.6, (0.0, 1.0))  # beyond the white margin on every side
     for level in (CLOTH, BACKGROUND, DARK, WHITE):
-        frame, covered = covered_frame(nudged(T, rng, shift_mm=0.5, turn_deg=0.5), rng,
-                                       [whole], level)
+        frame, covered = covered_frame(
+            nudged(T, rng, shift_mm=0.5, turn_deg=0.5), rng, [whole], level
+        )
         assert covered == 1.0
         assert detector.detect(frame) is None
     # Gone for more than TRACK_MAX_AGE_FRAMES: the next frame is searched, not tracked.
@@ -314,11 +338,12 @@ def test_a_fully_covered_marker_gives_none(rng: np.random.Generator) -> None:
     assert again is not None and again.source is MarkerSource.DETECTED
 
 
-@pytest.mark.parametrize("depth_mm, side", [(12.0, (0.0, 1.0)), (18.0, (1.0, 0.0)),
-                                            (24.0, (1.0, 1.0))])
-def test_a_paper_white_cover_never_gives_a_wrong_pose(rng: np.random.Generator,
-                                                      depth_mm: float,
-                                                      side: tuple[float, float]) -> None:
+@pytest.mark.parametrize(
+    "depth_mm, side", [(12.0, (0.0, 1.0)), (18.0, (1.0, 0.0)), (24.0, (1.0, 1.0))]
+)
+def test_a_paper_white_cover_never_gives_a_wrong_pose(
+    rng: np.random.Generator, depth_mm: float, side: tuple[float, float]
+) -> None:
     # White over black cells reads as the print's paper: the cells contradict the pattern,
     # so the answer is None or, where enough stays visible, the right pose; never a wrong
     # one.
@@ -333,8 +358,9 @@ def test_a_paper_white_cover_never_gives_a_wrong_pose(rng: np.random.Generator,
         assert position_mm < TARGET_MM and rotation_deg < TARGET_DEG
 
 
-def test_a_fast_jump_is_followed_by_optical_flow(rng: np.random.Generator,
-                                                monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_fast_jump_is_followed_by_optical_flow(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # 8 px between frames, right after the first detection: no motion known yet, and the
     # edge search reaches ~0.45 of a 7.5 px cell; Lucas-Kanade finds where it went.
     camera = default_camera()
@@ -359,13 +385,22 @@ def test_a_fast_jump_is_followed_by_optical_flow(rng: np.random.Generator,
 # --------------------------------------------------------------------------- detections
 
 
-@pytest.mark.parametrize("tilt_deg, distance_mm, radius_mm, centre_mm", [
-    (20.0, 400.0, 5.0, (18.0, 22.0)), (35.0, 450.0, 7.0, (23.0, 23.0)),
-    (30.0, 550.0, 7.0, (18.0, 22.0)), (20.0, 400.0, 7.0, (18.0, 22.0)),
-])
-def test_a_covered_corner_is_fitted_not_trusted(rng: np.random.Generator, tilt_deg: float,
-                                                distance_mm: float, radius_mm: float,
-                                                centre_mm: tuple[float, float]) -> None:
+@pytest.mark.parametrize(
+    "tilt_deg, distance_mm, radius_mm, centre_mm",
+    [
+        (20.0, 400.0, 5.0, (18.0, 22.0)),
+        (35.0, 450.0, 7.0, (23.0, 23.0)),
+        (30.0, 550.0, 7.0, (18.0, 22.0)),
+        (20.0, 400.0, 7.0, (18.0, 22.0)),
+    ],
+)
+def test_a_covered_corner_is_fitted_not_trusted(
+    rng: np.random.Generator,
+    tilt_deg: float,
+    distance_mm: float,
+    radius_mm: float,
+    centre_mm: tuple[float, float],
+) -> None:
     # ArUco still decodes the marker with a fingertip over one corner, but the corner it
     # reports is the fingertip's: the corners' pose is millimetres and degrees off.
     camera = default_camera()
@@ -383,11 +418,12 @@ def test_a_covered_corner_is_fitted_not_trusted(rng: np.random.Generator, tilt_d
     np.testing.assert_allclose(pose.corners_px, project_corners(camera, T), atol=0.2)
 
 
-@pytest.mark.parametrize("tilt_deg, distance_mm", [(0.0, 300.0), (30.0, 450.0),
-                                                   (60.0, 500.0), (20.0, 800.0)])
-def test_an_uncovered_marker_is_detected_and_refined(rng: np.random.Generator,
-                                                     tilt_deg: float,
-                                                     distance_mm: float) -> None:
+@pytest.mark.parametrize(
+    "tilt_deg, distance_mm", [(0.0, 300.0), (30.0, 450.0), (60.0, 500.0), (20.0, 800.0)]
+)
+def test_an_uncovered_marker_is_detected_and_refined(
+    rng: np.random.Generator, tilt_deg: float, distance_mm: float
+) -> None:
     # ArUco's detection, its corners kept; the edges confirm them and refine the pose.
     camera = default_camera()
     T = view(tilt_deg, distance_mm, azimuth_deg=70.0)
@@ -427,16 +463,23 @@ def test_track_partial_must_be_a_bool() -> None:
         MarkerDetector(SPEC, default_camera(), track_partial="yes")  # type: ignore[arg-type]
 
 
-@pytest.mark.parametrize("fields, message", [
-    ({"source": "tracked"}, "MarkerSource"),
-    ({"visible_fraction_estimate": 1.5}, "visible_fraction_estimate"),
-    ({"visible_fraction_estimate": math.nan}, "visible_fraction_estimate"),
-    ({"edge_inliers": -1}, "edge_inliers"),
-    ({"edge_inliers": 2.5}, "edge_inliers"),
-])
+@pytest.mark.parametrize(
+    "fields, message",
+    [
+        ({"source": "tracked"}, "MarkerSource"),
+        ({"visible_fraction_estimate": 1.5}, "visible_fraction_estimate"),
+        ({"visible_fraction_estimate": math.nan}, "visible_fraction_estimate"),
+        ({"edge_inliers": -1}, "edge_inliers"),
+        ({"edge_inliers": 2.5}, "edge_inliers"),
+    ],
+)
 def test_marker_pose_validates_the_new_fields(fields: dict, message: str) -> None:
-    good = {"T_camera_palm": np.eye(4), "corners_px": np.zeros((4, 2)),
-            "reprojection_error_px": 0.1, "ambiguity_ratio": 2.0}
+    good = {
+        "T_camera_palm": np.eye(4),
+        "corners_px": np.zeros((4, 2)),
+        "reprojection_error_px": 0.1,
+        "ambiguity_ratio": 2.0,
+    }
     with pytest.raises(InputError, match=message):
         MarkerPose(**good, **fields)
 
@@ -445,22 +488,29 @@ def test_marker_pose_validates_the_new_fields(fields: dict, message: str) -> Non
 
 
 @cache
-def rendered(motion: str, seed: int, frames: int) -> tuple[tuple[np.ndarray, ...],
-                                                           np.ndarray, np.ndarray]:
+def rendered(
+    motion: str, seed: int, frames: int
+) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
     """Frames (BGR), truth T_camera_palm (N, 4, 4) and marker_visible_fraction (N,)."""
-    seq = render_sequence(motion, default_camera(), default_glove(), frames=frames,
-                          seed=seed)
+    seq = render_sequence(motion, default_camera(), default_glove(), frames=frames, seed=seed)
     T = np.array([r["palm"]["T_camera_palm"] for r in seq.truth], dtype=np.float64)
     visible = np.array([r["truth"]["marker_visible_fraction"] for r in seq.truth])
     return seq.images, T, visible
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("motion, seed, frames, least_partial", [
-    ("fist", 1, 90, 15), ("scissors", 2, 90, 25), ("free", 3, 90, 25), ("open", 1, 60, 0),
-])
-def test_rendered_sequences_keep_the_palm_pose(motion: str, seed: int, frames: int,
-                                               least_partial: int) -> None:
+@pytest.mark.parametrize(
+    "motion, seed, frames, least_partial",
+    [
+        ("fist", 1, 90, 15),
+        ("scissors", 2, 90, 25),
+        ("free", 3, 90, 25),
+        ("open", 1, 60, 0),
+    ],
+)
+def test_rendered_sequences_keep_the_palm_pose(
+    motion: str, seed: int, frames: int, least_partial: int
+) -> None:
     cv2.setNumThreads(1)
     images, truth, visible = rendered(motion, seed, frames)
     detector = MarkerDetector(default_glove().marker, default_camera())
@@ -481,8 +531,9 @@ def test_rendered_sequences_keep_the_palm_pose(motion: str, seed: int, frames: i
         assert share >= TARGET_SHARE, f"{motion}: a pose in {share:.0%} of {len(partial)}"
     # A fully visible marker is ArUco's (a fingertip grazing its edge may make one a fit).
     full = [i for i in range(frames) if visible[i] >= 0.999]
-    detected = [i for i in full
-                if poses[i] is not None and poses[i].source is MarkerSource.DETECTED]
+    detected = [
+        i for i in full if poses[i] is not None and poses[i].source is MarkerSource.DETECTED
+    ]
     assert len(detected) >= TARGET_SHARE * len(full)
 
 

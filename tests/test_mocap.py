@@ -63,9 +63,11 @@ Frame Time: 0.0083333
 
 def _rot(axis: str, deg: float) -> np.ndarray:
     c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
-    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
-            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+    return {
+        "x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+        "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+        "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+    }[axis]
 
 
 # --------------------------------------------------------------------------- BVH parser
@@ -75,8 +77,14 @@ def test_tiny_bvh_parses_hierarchy_channels_and_motion() -> None:
     bvh = parse_bvh(TINY_BVH)
     assert [j.name for j in bvh.joints] == ["Hips", "Knee", "Ankle"]
     assert [j.parent for j in bvh.joints] == [-1, 0, 1]
-    assert bvh.joints[0].channels == ("Xposition", "Yposition", "Zposition", "Zrotation",
-                                      "Xrotation", "Yrotation")
+    assert bvh.joints[0].channels == (
+        "Xposition",
+        "Yposition",
+        "Zposition",
+        "Zrotation",
+        "Xrotation",
+        "Yrotation",
+    )
     assert [j.first_channel for j in bvh.joints] == [0, 6, 9]
     np.testing.assert_array_equal(bvh.joints[1].offset, [0.0, -1.5, 0.25])
     assert bvh.joints[1].end_offset is None
@@ -89,22 +97,32 @@ def test_tiny_bvh_parses_hierarchy_channels_and_motion() -> None:
 
 def test_local_rotation_composes_channels_in_declared_order() -> None:
     bvh = parse_bvh(TINY_BVH)
-    np.testing.assert_allclose(local_rotation(bvh, "Knee")[2],
-                               _rot("y", 42) @ _rot("x", 0) @ _rot("z", 20), atol=1e-12)
-    np.testing.assert_allclose(local_rotation(bvh, "Hips")[0],
-                               _rot("z", 10) @ _rot("x", 20) @ _rot("y", 30), atol=1e-12)
+    np.testing.assert_allclose(
+        local_rotation(bvh, "Knee")[2], _rot("y", 42) @ _rot("x", 0) @ _rot("z", 20), atol=1e-12
+    )
+    np.testing.assert_allclose(
+        local_rotation(bvh, "Hips")[0], _rot("z", 10) @ _rot("x", 20) @ _rot("y", 30), atol=1e-12
+    )
     # Z moves 20°, Y 2°: Z is the hinge.
     assert hinge_channel(bvh, "Knee") == "Zrotation"
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    (TINY_BVH.replace("MOTION", "MOTON"), "expected 'MOTION'"),
-    (TINY_BVH.replace("5 0\n", "5\n", 1), "holds 35"),
-    (TINY_BVH.replace("42 0 20", "42 x 20"), "not a number"),
-    (TINY_BVH.replace("CHANNELS 3 Yrotation Xrotation Zrotation\n\t\tJOINT",
-                      "CHANNELS 3 Yrotation Xrotation Wrotation\n\t\tJOINT"), "line 9"),
-    (TINY_BVH.replace("ROOT Hips", "ROOT"), "line"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (TINY_BVH.replace("MOTION", "MOTON"), "expected 'MOTION'"),
+        (TINY_BVH.replace("5 0\n", "5\n", 1), "holds 35"),
+        (TINY_BVH.replace("42 0 20", "42 x 20"), "not a number"),
+        (
+            TINY_BVH.replace(
+                "CHANNELS 3 Yrotation Xrotation Zrotation\n\t\tJOINT",
+                "CHANNELS 3 Yrotation Xrotation Wrotation\n\t\tJOINT",
+            ),
+            "line 9",
+        ),
+        (TINY_BVH.replace("ROOT Hips", "ROOT"), "line"),
+    ],
+)
 def test_malformed_bvh_says_where(text: str, message: str) -> None:
     with pytest.raises(InputError, match=message):
         parse_bvh(text, where="tiny.bvh")
@@ -113,38 +131,68 @@ def test_malformed_bvh_says_where(text: str, message: str) -> None:
 # --------------------------------------------------------------------------- ManipNet mapping
 
 
-def _synthetic_manipnet(flex_deg: np.ndarray, abd_deg: np.ndarray, thumb_deg: np.ndarray
-                        ) -> str:
+def _synthetic_manipnet(flex_deg: np.ndarray, abd_deg: np.ndarray, thumb_deg: np.ndarray) -> str:
     """A ManipNet-shaped right hand in left-handed (Unity) coordinates with hinge joints:
     fingers along −x, the index at +y, the palm toward −z. Each finger's MCP turns ``Z``
     (abduction, toward −y for positive values) then ``Y`` (flexion), PIP and DIP ``Y``;
     a positive ``Y`` bends a −x bone toward +z, so flexion is ``−Y``. ``flex_deg`` (F, 4,
     3), ``abd_deg`` (F, 4), ``thumb_deg`` (F, 4): CMC FE, CMC AA, MP, IP as ``−Y``."""
     fingers = {"INDEX": 0.25, "MIDDLE": 0.0, "RING": -0.2, "PINKY": -0.4}
-    lines = ["HIERARCHY", "ROOT WRIST", "{", "OFFSET 0 0 0",
-             "CHANNELS 6 Xposition Yposition Zposition Yrotation Xrotation Zrotation"]
-    thumb = [("THUMB_CMC_FE", "-0.2 0.15 -0.05"), ("THUMB_CMC_AA", "-0.25 0.15 0"),
-             ("THUMB_MCP_FE", "-0.35 0.1 0"), ("THUMB_IP_FE", "-0.3 0 0")]
+    lines = [
+        "HIERARCHY",
+        "ROOT WRIST",
+        "{",
+        "OFFSET 0 0 0",
+        "CHANNELS 6 Xposition Yposition Zposition Yrotation Xrotation Zrotation",
+    ]
+    thumb = [
+        ("THUMB_CMC_FE", "-0.2 0.15 -0.05"),
+        ("THUMB_CMC_AA", "-0.25 0.15 0"),
+        ("THUMB_MCP_FE", "-0.35 0.1 0"),
+        ("THUMB_IP_FE", "-0.3 0 0"),
+    ]
     for name, off in thumb:
-        lines += [f"JOINT {name}", "{", f"OFFSET {off}",
-                  "CHANNELS 3 Zrotation Yrotation Xrotation"]
+        lines += [f"JOINT {name}", "{", f"OFFSET {off}", "CHANNELS 3 Zrotation Yrotation Xrotation"]
     lines += ["End Site", "{", "OFFSET 0 0 0", "}"] + ["}"] * 4
     for f, y in fingers.items():
-        lines += [f"JOINT {f}_MCP", "{", f"OFFSET -1.0 {y} 0",
-                  "CHANNELS 3 Zrotation Yrotation Xrotation",
-                  f"JOINT {f}_PIP_FE", "{", "OFFSET -0.45 0 0",
-                  "CHANNELS 3 Zrotation Yrotation Xrotation",
-                  f"JOINT {f}_DIP_FE", "{", "OFFSET -0.28 0 0",
-                  "CHANNELS 3 Zrotation Yrotation Xrotation",
-                  "End Site", "{", "OFFSET 0 0 0", "}", "}", "}", "}"]
+        lines += [
+            f"JOINT {f}_MCP",
+            "{",
+            f"OFFSET -1.0 {y} 0",
+            "CHANNELS 3 Zrotation Yrotation Xrotation",
+            f"JOINT {f}_PIP_FE",
+            "{",
+            "OFFSET -0.45 0 0",
+            "CHANNELS 3 Zrotation Yrotation Xrotation",
+            f"JOINT {f}_DIP_FE",
+            "{",
+            "OFFSET -0.28 0 0",
+            "CHANNELS 3 Zrotation Yrotation Xrotation",
+            "End Site",
+            "{",
+            "OFFSET 0 0 0",
+            "}",
+            "}",
+            "}",
+            "}",
+        ]
     lines += ["}", "MOTION", f"Frames: {len(flex_deg)}", "Frame Time: 0.00833333"]
     for k in range(len(flex_deg)):
         row = [0.0] * 6
         for j in range(4):
             row += [0.0, -thumb_deg[k, j], 0.0]
         for i in range(4):
-            row += [abd_deg[k, i], -flex_deg[k, i, 0], 0.0,
-                    0.0, -flex_deg[k, i, 1], 0.0, 0.0, -flex_deg[k, i, 2], 0.0]
+            row += [
+                abd_deg[k, i],
+                -flex_deg[k, i, 0],
+                0.0,
+                0.0,
+                -flex_deg[k, i, 1],
+                0.0,
+                0.0,
+                -flex_deg[k, i, 2],
+                0.0,
+            ]
         lines.append(" ".join(f"{v:.6f}" for v in row))
     return "\n".join(lines) + "\n"
 
@@ -156,8 +204,7 @@ def test_manipnet_mapping_recovers_known_hinge_angles(rng: np.random.Generator) 
     flex = np.repeat(flex, 4, axis=1) + rng.uniform(0.0, 5.0, (1, 4, 3))
     abd = 8.0 * np.sin(phase + np.arange(4))  # zero mean: the hand's axes are the file's
     thumb = np.array([5.0, 5.0, 10.0, 10.0]) * (1 + np.sin(phase + np.arange(4))) + 5.0
-    angles = np.degrees(manipnet_angles(parse_bvh(_synthetic_manipnet(flex, abd, thumb)),
-                                        GLOVE))
+    angles = np.degrees(manipnet_angles(parse_bvh(_synthetic_manipnet(flex, abd, thumb)), GLOVE))
     np.testing.assert_allclose(angles[:, 1:, 1:], flex, atol=1e-6)  # MCP, PIP, DIP
     # Positive Z turns the finger toward −y, away from the index: ulnar.
     np.testing.assert_allclose(angles[:, 1:, 0], -abd, atol=0.5)
@@ -168,8 +215,9 @@ def test_manipnet_mapping_is_the_same_for_a_left_glove(rng: np.random.Generator)
     flex = rng.uniform(0.0, 60.0, (5, 4, 3))
     text = _synthetic_manipnet(flex, rng.uniform(-5, 5, (5, 4)), rng.uniform(5, 30, (5, 4)))
     bvh = parse_bvh(text)
-    np.testing.assert_allclose(manipnet_angles(bvh, default_glove("left")),
-                               manipnet_angles(bvh, GLOVE), atol=1e-9)
+    np.testing.assert_allclose(
+        manipnet_angles(bvh, default_glove("left")), manipnet_angles(bvh, GLOVE), atol=1e-9
+    )
 
 
 def test_manipnet_mapping_needs_the_hand_joints() -> None:
@@ -181,8 +229,7 @@ def test_manipnet_mapping_needs_the_hand_joints() -> None:
 
 
 @pytest.mark.parametrize("digit_index", range(5))
-def test_fit_digit_puts_the_tip_marker_back(digit_index: int, rng: np.random.Generator
-                                            ) -> None:
+def test_fit_digit_puts_the_tip_marker_back(digit_index: int, rng: np.random.Generator) -> None:
     digit = GLOVE.hand.digits[digit_index]
     lo, hi = digit.limits_rad[:, 0], digit.limits_rad[:, 1]
     truth = rng.uniform(lo, lo + 0.8 * (hi - lo), (50, 4))
@@ -191,8 +238,7 @@ def test_fit_digit_puts_the_tip_marker_back(digit_index: int, rng: np.random.Gen
     angles, residual = mocap.fit_digit(digit, goals, standoff_mm=standoff)
     assert np.all(angles >= lo) and np.all(angles <= hi)
     # A tip fixes three of the four joints: compare where the marker lands, not angles.
-    np.testing.assert_allclose(mocap._tip_markers_palm(digit, angles, standoff), goals,
-                               atol=1.0)
+    np.testing.assert_allclose(mocap._tip_markers_palm(digit, angles, standoff), goals, atol=1.0)
     assert np.median(residual) < 0.05
 
 
@@ -200,11 +246,13 @@ def test_fit_digit_puts_the_tip_marker_back(digit_index: int, rng: np.random.Gen
 
 
 def test_qualisys_tsv_parses_header_trailing_tab_and_lost_markers() -> None:
-    text = ("NO_OF_FRAMES\t3\r\nFREQUENCY\t100\r\nMARKER_NAMES\ta\tb\r\n"
-            "Frame\tTime\ta X\ta Y\ta Z\tb X\tb Y\tb Z\t\r\n"
-            "1\t0.00\t1.0\t2.0\t3.0\t4.0\t5.0\t6.0\r\n"
-            "2\t0.01\t1.5\t2.5\t3.5\t\t\t\r\n"
-            "3\t0.02\tnan\tnan\tnan\t4.5\t5.5\t6.5\r\n")
+    text = (
+        "NO_OF_FRAMES\t3\r\nFREQUENCY\t100\r\nMARKER_NAMES\ta\tb\r\n"
+        "Frame\tTime\ta X\ta Y\ta Z\tb X\tb Y\tb Z\t\r\n"
+        "1\t0.00\t1.0\t2.0\t3.0\t4.0\t5.0\t6.0\r\n"
+        "2\t0.01\t1.5\t2.5\t3.5\t\t\t\r\n"
+        "3\t0.02\tnan\tnan\tnan\t4.5\t5.5\t6.5\r\n"
+    )
     rec = parse_qualisys_tsv(text)
     assert rec.marker_names == ("a", "b") and rec.frequency_hz == 100.0 and len(rec) == 3
     np.testing.assert_array_equal(rec.marker("a")[0], [1.0, 2.0, 3.0])
@@ -260,8 +308,9 @@ def manipnet(mocap_dir: Path) -> list[MocapMotion]:
 
 @pytest.fixture(scope="module")
 def hand_embodiment(mocap_dir: Path) -> MocapMotion:
-    return load_hand_embodiment(mocap_dir / "hand_embodiment" / "recording.tsv", GLOVE,
-                                max_frames=600)
+    return load_hand_embodiment(
+        mocap_dir / "hand_embodiment" / "recording.tsv", GLOVE, max_frames=600
+    )
 
 
 @pytest.mark.realdata
@@ -298,8 +347,7 @@ def test_manipnet_motion_is_real_and_inside_the_limits(manipnet: list[MocapMotio
 
 
 @pytest.mark.realdata
-def test_real_motions_are_smooth(manipnet: list[MocapMotion],
-                                 hand_embodiment: MocapMotion) -> None:
+def test_real_motions_are_smooth(manipnet: list[MocapMotion], hand_embodiment: MocapMotion) -> None:
     for m in [*manipnet, hand_embodiment]:
         step_deg = np.degrees(np.abs(np.diff(m.angles_rad, axis=0)))
         # Fast real finger motion reaches ~20° a frame; ManipNet also holds a joint and
@@ -312,12 +360,15 @@ def test_real_motions_are_smooth(manipnet: list[MocapMotion],
 
 @pytest.mark.realdata
 def test_manipnet_is_deterministic(mocap_dir: Path, manipnet: list[MocapMotion]) -> None:
-    again = load_manipnet(mocap_dir / "manipnet" / "cup1_rightHand.bvh", GLOVE,
-                          max_frames=90)
+    again = load_manipnet(mocap_dir / "manipnet" / "cup1_rightHand.bvh", GLOVE, max_frames=90)
     np.testing.assert_array_equal(again.angles_rad, manipnet[0].angles_rad[:90])
     np.testing.assert_array_equal(again.clipped_fraction.shape, (5, 4))
-    other = load_manipnet(mocap_dir / "manipnet" / "cup1_rightHand.bvh", GLOVE,
-                          max_frames=90, rng=np.random.default_rng(1))
+    other = load_manipnet(
+        mocap_dir / "manipnet" / "cup1_rightHand.bvh",
+        GLOVE,
+        max_frames=90,
+        rng=np.random.default_rng(1),
+    )
     np.testing.assert_array_equal(other.angles_rad, again.angles_rad)
     assert not np.allclose(other.T_camera_palm, again.T_camera_palm)
 
@@ -333,7 +384,8 @@ def test_hand_embodiment_recording_parses(mocap_dir: Path) -> None:
 
 @pytest.mark.realdata
 def test_hand_embodiment_fit_reaches_the_tips_and_predicts_the_middles(
-        hand_embodiment: MocapMotion) -> None:
+    hand_embodiment: MocapMotion,
+) -> None:
     m = hand_embodiment
     assert m.name == "mocap:hand_embodiment" and len(m) == 600
     assert np.all(m.angles_rad >= LIMITS[..., 0]) and np.all(m.angles_rad <= LIMITS[..., 1])
@@ -348,10 +400,10 @@ def test_hand_embodiment_fit_reaches_the_tips_and_predicts_the_middles(
 
 
 @pytest.mark.realdata
-def test_hand_embodiment_is_deterministic(mocap_dir: Path, hand_embodiment: MocapMotion
-                                          ) -> None:
-    again = load_hand_embodiment(mocap_dir / "hand_embodiment" / "recording.tsv", GLOVE,
-                                 max_frames=600)
+def test_hand_embodiment_is_deterministic(mocap_dir: Path, hand_embodiment: MocapMotion) -> None:
+    again = load_hand_embodiment(
+        mocap_dir / "hand_embodiment" / "recording.tsv", GLOVE, max_frames=600
+    )
     np.testing.assert_array_equal(again.angles_rad, hand_embodiment.angles_rad)
     np.testing.assert_array_equal(again.T_camera_palm, hand_embodiment.T_camera_palm)
 
@@ -359,19 +411,25 @@ def test_hand_embodiment_is_deterministic(mocap_dir: Path, hand_embodiment: Moca
 @pytest.mark.realdata
 def test_mocap_motions_lists_every_recording(mocap_dir: Path) -> None:
     motions = mocap.mocap_motions(GLOVE, frames=12, fps=15.0)
-    assert [m.name for m in motions] == ["mocap:manipnet-cup1", "mocap:manipnet-mug1",
-                                         "mocap:hand_embodiment"]
+    assert [m.name for m in motions] == [
+        "mocap:manipnet-cup1",
+        "mocap:manipnet-mug1",
+        "mocap:hand_embodiment",
+    ]
     assert all(len(m) == 12 for m in motions)
     np.testing.assert_allclose(motions[0].timestamps_s, np.arange(12) / 15.0)
 
 
 @pytest.mark.realdata
-def test_renders_show_the_marker(manipnet: list[MocapMotion], hand_embodiment: MocapMotion
-                                 ) -> None:
+def test_renders_show_the_marker(manipnet: list[MocapMotion], hand_embodiment: MocapMotion) -> None:
     camera = default_camera()
     for m in [*manipnet, hand_embodiment]:
         renderer = GloveRenderer(camera, GLOVE, rng=np.random.default_rng(0))
         frames = np.linspace(0, len(m) - 1, 12).astype(int)
-        visible = np.array([renderer.render(m.T_camera_palm[k], m.angles_rad[k])
-                            .truth.marker_visible_fraction for k in frames])
+        visible = np.array(
+            [
+                renderer.render(m.T_camera_palm[k], m.angles_rad[k]).truth.marker_visible_fraction
+                for k in frames
+            ]
+        )
         assert np.mean(visible > 0.9) >= 0.9, (m.name, visible)

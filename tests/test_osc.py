@@ -131,20 +131,29 @@ def closed_port() -> int:
     return port
 
 
-def make_record(rng: np.random.Generator, *, frame: int = 7, palm_status: str = "measured",
-                statuses: tuple[str, ...] = ("tracked",) * 5) -> dict:
+def make_record(
+    rng: np.random.Generator,
+    *,
+    frame: int = 7,
+    palm_status: str = "measured",
+    statuses: tuple[str, ...] = ("tracked",) * 5,
+) -> dict:
     T = np.eye(4)
     T[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
     T[:3, 3] = [12.5, -30.25, 450.0]
     lost_palm = palm_status == "lost"
     tips = rng.uniform(-80, 80, size=(5, 3)) + [0, 0, 450]
     return pose_record(
-        frame_index=frame, timestamp_s=frame / 30.0, palm_status=palm_status,
-        T_camera_palm=None if lost_palm else T, digit_statuses=statuses,
+        frame_index=frame,
+        timestamp_s=frame / 30.0,
+        palm_status=palm_status,
+        T_camera_palm=None if lost_palm else T,
+        digit_statuses=statuses,
         confidences=[0.9 if s == "tracked" else 0.0 for s in statuses],
         tips_px=rng.uniform(0, 640, size=(5, 2)),
         tips_camera=np.full((5, 3), np.nan) if lost_palm else tips,
-        angles_rad=np.radians(rng.uniform(-20, 90, size=(5, 4))))
+        angles_rad=np.radians(rng.uniform(-20, 90, size=(5, 4))),
+    )
 
 
 # --------------------------------------------------------------------------- encoder
@@ -153,15 +162,22 @@ def make_record(rng: np.random.Generator, *, frame: int = 7, palm_status: str = 
 def test_osc_spec_examples_byte_for_byte() -> None:
     # the two examples of the OSC 1.0 specification, "OSC Message Examples"
     assert encode_message("/oscillator/4/frequency", (440.0,)) == bytes.fromhex(
-        "2f6f7363 696c6c61 746f722f 342f6672 65717565 6e637900 2c660000 43dc0000")
+        "2f6f7363 696c6c61 746f722f 342f6672 65717565 6e637900 2c660000 43dc0000"
+    )
     assert encode_message("/foo", (1000, -1, "hello", 1.234, 5.678)) == bytes.fromhex(
-        "2f666f6f 00000000 2c696973 66660000 000003e8 ffffffff 68656c6c 6f000000"
-        "3f9df3b6 40b5b22d")
+        "2f666f6f 00000000 2c696973 66660000 000003e8 ffffffff 68656c6c 6f0000003f9df3b6 40b5b22d"
+    )
 
 
-@pytest.mark.parametrize(("text", "encoded"), [
-    ("", b"\0\0\0\0"), ("a", b"a\0\0\0"), ("abc", b"abc\0"), ("abcd", b"abcd\0\0\0\0"),
-])
+@pytest.mark.parametrize(
+    ("text", "encoded"),
+    [
+        ("", b"\0\0\0\0"),
+        ("a", b"a\0\0\0"),
+        ("abc", b"abc\0"),
+        ("abcd", b"abcd\0\0\0\0"),
+    ],
+)
 def test_osc_string_is_nul_terminated_and_padded(text: str, encoded: bytes) -> None:
     assert osc_string(text) == encoded
 
@@ -169,38 +185,43 @@ def test_osc_string_is_nul_terminated_and_padded(text: str, encoded: bytes) -> N
 def test_bundle_bytes_by_hand() -> None:
     msg = encode_message("/a", (1,))  # "/a\0\0" ",i\0\0" 00000001
     assert msg == b"/a\0\0,i\0\0\0\0\0\x01"
-    assert encode_bundle([msg]) == (b"#bundle\0" + b"\0" * 7 + b"\x01"
-                                    + b"\0\0\0\x0c" + msg)
+    assert encode_bundle([msg]) == (b"#bundle\0" + b"\0" * 7 + b"\x01" + b"\0\0\0\x0c" + msg)
     assert encode_bundle([msg], timetag=(3 << 32) | 5)[8:16] == struct.pack(">II", 3, 5)
 
 
-@pytest.mark.parametrize(("address", "args", "types"), [
-    ("no-slash", (1,), None),
-    ("/x", (2**31,), None),
-    ("/x", (1.0,), "d"),
-    ("/x", ("a\0b",), None),
-    ("/x", (1e39,), "f"),
-    ("/x", (True,), None),
-    ("/x", (1, 2), "i"),
-    ("/x", (None,), None),
-])
-def test_encoder_refuses_what_it_cannot_encode(address: str, args: tuple, types: str | None
-                                               ) -> None:
+@pytest.mark.parametrize(
+    ("address", "args", "types"),
+    [
+        ("no-slash", (1,), None),
+        ("/x", (2**31,), None),
+        ("/x", (1.0,), "d"),
+        ("/x", ("a\0b",), None),
+        ("/x", (1e39,), "f"),
+        ("/x", (True,), None),
+        ("/x", (1, 2), "i"),
+        ("/x", (None,), None),
+    ],
+)
+def test_encoder_refuses_what_it_cannot_encode(
+    address: str, args: tuple, types: str | None
+) -> None:
     with pytest.raises(ValueError):
         encode_message(address, args, types=types)
 
 
 _f32 = st.floats(width=32, allow_nan=False, allow_infinity=False)
 _i32 = st.integers(min_value=-(2**31), max_value=2**31 - 1)
-_text = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"),
-                max_size=20)
-_segment = st.text(st.sampled_from("abcdefghijklmnopqrstuvwxyz0123456789_"), min_size=1,
-                   max_size=8)
+_text = st.text(
+    st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=20
+)
+_segment = st.text(st.sampled_from("abcdefghijklmnopqrstuvwxyz0123456789_"), min_size=1, max_size=8)
 
 
 @settings(max_examples=200, deadline=None)
-@given(segments=st.lists(_segment, min_size=1, max_size=4),
-       args=st.lists(st.one_of(_i32, _f32, _text), max_size=12))
+@given(
+    segments=st.lists(_segment, min_size=1, max_size=4),
+    args=st.lists(st.one_of(_i32, _f32, _text), max_size=12),
+)
 def test_messages_round_trip_through_python_osc(segments: list[str], args: list) -> None:
     address = "/" + "/".join(segments)
     msg = OscMessage(encode_message(address, args))
@@ -229,12 +250,14 @@ def test_pack_bundles_splits_in_order_within_the_limit() -> None:
 
 
 def test_quat_xyzw_matches_scipy_including_half_turns(rng: np.random.Generator) -> None:
-    rots = Rotation.concatenate([
-        Rotation.from_quat(rng.normal(size=(2000, 4))),
-        Rotation.from_rotvec(np.pi * np.eye(3)),  # half turns: w = 0
-        Rotation.from_rotvec((np.pi - 1e-9) * np.eye(3)),
-        Rotation.identity(),
-    ])
+    rots = Rotation.concatenate(
+        [
+            Rotation.from_quat(rng.normal(size=(2000, 4))),
+            Rotation.from_rotvec(np.pi * np.eye(3)),  # half turns: w = 0
+            Rotation.from_rotvec((np.pi - 1e-9) * np.eye(3)),
+            Rotation.identity(),
+        ]
+    )
     want = rots.as_quat()
     want[want[:, 3] < 0] *= -1
     got = quat_xyzw(rots.as_matrix())
@@ -247,20 +270,25 @@ def test_quat_xyzw_matches_scipy_including_half_turns(rng: np.random.Generator) 
 # --------------------------------------------------------------------------- addresses
 
 
-@pytest.mark.parametrize(("text", "default", "expected"), [
-    ("127.0.0.1:9000", None, ("127.0.0.1", 9000)),
-    ("localhost:39539", None, ("localhost", 39539)),
-    ("9000", None, ("127.0.0.1", 9000)),
-    ("[::1]:9000", None, ("::1", 9000)),
-    ("192.168.1.20", 39539, ("192.168.1.20", 39539)),
-    ("  studio-pc:8000 ", None, ("studio-pc", 8000)),
-])
+@pytest.mark.parametrize(
+    ("text", "default", "expected"),
+    [
+        ("127.0.0.1:9000", None, ("127.0.0.1", 9000)),
+        ("localhost:39539", None, ("localhost", 39539)),
+        ("9000", None, ("127.0.0.1", 9000)),
+        ("[::1]:9000", None, ("::1", 9000)),
+        ("192.168.1.20", 39539, ("192.168.1.20", 39539)),
+        ("  studio-pc:8000 ", None, ("studio-pc", 8000)),
+    ],
+)
 def test_parse_host_port(text: str, default: int | None, expected: tuple[str, int]) -> None:
     assert parse_host_port(text, default_port=default) == expected
 
 
-@pytest.mark.parametrize("text", ["", "host", "host:", ":9000", "host:0", "host:70000",
-                                  "host:port", "a:b:c", "1.2.3.4:9000:1"])
+@pytest.mark.parametrize(
+    "text",
+    ["", "host", "host:", ":9000", "host:0", "host:70000", "host:port", "a:b:c", "1.2.3.4:9000:1"],
+)
 def test_parse_host_port_errors_say_what_to_give(text: str) -> None:
     with pytest.raises(InputError) as info:
         parse_host_port(text, flag="--osc")
@@ -298,8 +326,12 @@ def expected_messages(record: dict) -> dict[str, tuple]:
         d = record["digits"][name]
         a = [d["joints_deg"][j] for j in JOINT_NAMES[name]]
         angles += a
-        out[f"/imageglove/{name}"] = (d["status"], d["confidence"],
-                                      *(d["tip_camera_mm"] or [0.0] * 3), *a)
+        out[f"/imageglove/{name}"] = (
+            d["status"],
+            d["confidence"],
+            *(d["tip_camera_mm"] or [0.0] * 3),
+            *a,
+        )
     out["/imageglove/angles"] = tuple(angles)
     return out
 
@@ -313,12 +345,18 @@ def assert_args_equal(got: tuple, want: tuple) -> None:
             assert g == pytest.approx(w, rel=1e-6, abs=1e-4)  # float32 on the wire
 
 
-def test_one_bundle_per_frame_with_every_address_and_type_tag(raw: RawReceiver,
-                                                               rng: np.random.Generator
-                                                               ) -> None:
-    records = [make_record(rng, frame=1),
-               make_record(rng, frame=2, palm_status="lost",
-                           statuses=("tracked", "predicted", "lost", "fixed", "tracked"))]
+def test_one_bundle_per_frame_with_every_address_and_type_tag(
+    raw: RawReceiver, rng: np.random.Generator
+) -> None:
+    records = [
+        make_record(rng, frame=1),
+        make_record(
+            rng,
+            frame=2,
+            palm_status="lost",
+            statuses=("tracked", "predicted", "lost", "fixed", "tracked"),
+        ),
+    ]
     sink = OscSink("127.0.0.1", raw.port)
     try:
         for r in records:
@@ -334,9 +372,12 @@ def test_one_bundle_per_frame_with_every_address_and_type_tag(raw: RawReceiver,
         msgs = list(bundle)
         assert [m.address for m in msgs] == (
             ["/imageglove/frame", "/imageglove/palm"]
-            + [f"/imageglove/{n}" for n in DIGITS] + ["/imageglove/angles"])
+            + [f"/imageglove/{n}" for n in DIGITS]
+            + ["/imageglove/angles"]
+        )
         assert [type_tags(m) for m in msgs] == (
-            [",if", ",sfffffff"] + [",sffffffff"] * 5 + ["," + "f" * 20])
+            [",if", ",sfffffff"] + [",sffffffff"] * 5 + ["," + "f" * 20]
+        )
         want = expected_messages(rec)
         for m in msgs:
             assert_args_equal(tuple(m.params), want[m.address])
@@ -345,8 +386,7 @@ def test_one_bundle_per_frame_with_every_address_and_type_tag(raw: RawReceiver,
 
 def test_values_round_trip_through_python_osc_server(rng: np.random.Generator) -> None:
     records = [make_record(rng, frame=i) for i in range(5)]
-    records.append(make_record(rng, frame=5, palm_status="lost",
-                               statuses=("lost",) * 5))
+    records.append(make_record(rng, frame=5, palm_status="lost", statuses=("lost",) * 5))
     collector = Collector()
     dispatcher = Dispatcher()
     dispatcher.map("/imageglove/*", collector)
@@ -360,7 +400,7 @@ def test_values_round_trip_through_python_osc_server(rng: np.random.Generator) -
             sink.close()
     assert len(got) == 8 * len(records)
     for k, rec in enumerate(records):
-        frame_msgs = dict(got[8 * k: 8 * (k + 1)])
+        frame_msgs = dict(got[8 * k : 8 * (k + 1)])
         want = expected_messages(rec)
         assert frame_msgs.keys() == want.keys()
         for address, args in frame_msgs.items():
@@ -373,8 +413,7 @@ def test_values_round_trip_through_python_osc_server(rng: np.random.Generator) -
     assert all(0 <= v < 1e4 for v in sink.stats.latency_ms)
 
 
-def test_non_finite_values_are_sent_as_zero(raw: RawReceiver, rng: np.random.Generator
-                                            ) -> None:
+def test_non_finite_values_are_sent_as_zero(raw: RawReceiver, rng: np.random.Generator) -> None:
     rec = make_record(rng)
     rec["digits"]["ring"]["joints_deg"]["pip"] = math.nan
     rec["digits"]["ring"]["confidence"] = math.inf
@@ -387,8 +426,9 @@ def test_non_finite_values_are_sent_as_zero(raw: RawReceiver, rng: np.random.Gen
     assert msgs["/imageglove/angles"][3 * 4 + 2] == 0.0
 
 
-def test_oversized_bundle_is_split_with_one_warning(raw: RawReceiver, rng: np.random.Generator,
-                                                    caplog: pytest.LogCaptureFixture) -> None:
+def test_oversized_bundle_is_split_with_one_warning(
+    raw: RawReceiver, rng: np.random.Generator, caplog: pytest.LogCaptureFixture
+) -> None:
     sink = OscSink("127.0.0.1", raw.port, max_datagram_bytes=300)
     with caplog.at_level(logging.WARNING, logger="imageglove.streams.osc"):
         for i in range(2):
@@ -403,8 +443,9 @@ def test_oversized_bundle_is_split_with_one_warning(raw: RawReceiver, rng: np.ra
         addresses += [m.address for m in OscBundle(datagrams[-1])]
     assert raw.pending() == []
     assert len(datagrams) > 2 and all(len(d) <= 300 for d in datagrams)
-    assert addresses == 2 * [m.address for m in OscBundle(encode_bundle(
-        osc_messages(make_record(rng))))]
+    assert addresses == 2 * [
+        m.address for m in OscBundle(encode_bundle(osc_messages(make_record(rng))))
+    ]
     assert sink.stats.sent == 2
 
 
@@ -437,8 +478,7 @@ def test_receiver_that_never_reads_never_blocks_or_raises(rng: np.random.Generat
         receiver.close()
 
 
-def test_full_socket_buffer_is_a_counted_drop(raw: RawReceiver, rng: np.random.Generator
-                                               ) -> None:
+def test_full_socket_buffer_is_a_counted_drop(raw: RawReceiver, rng: np.random.Generator) -> None:
     class FullBuffer:
         """A socket whose send buffer is full: a non-blocking send says EAGAIN."""
 

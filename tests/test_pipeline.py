@@ -61,8 +61,7 @@ def test_pose_contents_and_statuses() -> None:
         T = pose.T_camera_palm
         np.testing.assert_allclose(d.tip_camera, T[:3, :3] @ d.tip_palm + T[:3, 3])
         assert d.ik_iterations >= 0 and d.ik_residual_mm < 1.0
-    assert set(pose.timings_ms) >= {"caps_ms", "marker_ms", "fingertip_ms", "ik_ms",
-                                    "total_ms"}
+    assert set(pose.timings_ms) >= {"caps_ms", "marker_ms", "fingertip_ms", "ik_ms", "total_ms"}
 
 
 def test_no_marker_means_palm_lost_and_no_confident_digit() -> None:
@@ -81,19 +80,22 @@ def test_a_hidden_cap_is_reported_lost_by_the_thesis_method() -> None:
     tracker.process(seq.images[0], 0.0)
     # paint over the index cap with the glove's grey: the cap is no longer visible
     u, v = np.round(seq.truth[1]["digits"]["index"]["tip_px"]).astype(int)
-    frame[v - 25:v + 25, u - 25:u + 25] = 170
+    frame[v - 25 : v + 25, u - 25 : u + 25] = 170
     pose = tracker.process(frame, 1 / 30)
     assert pose.digit("index").status is DigitStatus.LOST
     assert pose.digit("index").confidence == 0.0
     assert pose.digit("middle").status is DigitStatus.TRACKED
 
 
-@pytest.mark.parametrize("frame, message", [
-    (np.zeros((480, 640), np.uint8), "shape"),
-    (np.zeros((480, 640, 3), np.float32), "uint8"),
-    (np.zeros((240, 320, 3), np.uint8), "does not match the camera"),
-    ([[1, 2, 3]], "NumPy array"),
-])
+@pytest.mark.parametrize(
+    "frame, message",
+    [
+        (np.zeros((480, 640), np.uint8), "shape"),
+        (np.zeros((480, 640, 3), np.float32), "uint8"),
+        (np.zeros((240, 320, 3), np.uint8), "does not match the camera"),
+        ([[1, 2, 3]], "NumPy array"),
+    ],
+)
 def test_garbage_frames_are_rejected(frame: object, message: str) -> None:
     with pytest.raises(InputError, match=message):
         Tracker(CAMERA, GLOVE).process(frame, 0.0)  # type: ignore[arg-type]
@@ -117,12 +119,16 @@ def both_methods() -> dict[str, dict[str, dict]]:
 def test_full_method_is_at_least_as_accurate_as_the_thesis(both_methods: dict) -> None:
     """Regression pin (issue 3): on the thesis's four experiments the full method is no
     worse than the thesis method, pooled over the experiments."""
+
     def pooled(method: str, key: str) -> float:
         return float(np.mean([both_methods[method][n][key] for n in both_methods[method]]))
+
     assert pooled("full", "all_joints_error_deg_median") <= pooled(
-        "thesis", "all_joints_error_deg_median")
+        "thesis", "all_joints_error_deg_median"
+    )
     assert pooled("full", "fingertip_error_mm_median") <= pooled(
-        "thesis", "fingertip_error_mm_median")
+        "thesis", "fingertip_error_mm_median"
+    )
 
 
 def test_full_method_estimates_the_thumb(both_methods: dict) -> None:
@@ -136,8 +142,14 @@ def test_full_method_estimates_the_thumb(both_methods: dict) -> None:
 def test_full_method_recovers_a_spread_hand() -> None:
     """Abduction the thesis cannot see: an open hand with the fingers spread."""
     spread = np.radians([0.0, 12.0, 3.0, -8.0, -16.0])
-    motion = make_motion(MotionName.OPEN, GLOVE, n_frames=30, fps=30.0, distance_mm=450.0,
-                         rng=np.random.default_rng(9))
+    motion = make_motion(
+        MotionName.OPEN,
+        GLOVE,
+        n_frames=30,
+        fps=30.0,
+        distance_mm=450.0,
+        rng=np.random.default_rng(9),
+    )
     angles = motion.angles_rad.copy()
     angles[:, 1:, 0] = spread[1:]
     renderer = GloveRenderer(CAMERA, GLOVE, rng=np.random.default_rng(10))
@@ -155,7 +167,7 @@ def test_full_method_recovers_a_spread_hand() -> None:
 def _painted(frame: np.ndarray, px: list[float], half: int = 22) -> np.ndarray:
     out = frame.copy()
     u, v = (int(round(c)) for c in px)
-    out[max(v - half, 0):v + half, max(u - half, 0):u + half] = 170  # glove grey
+    out[max(v - half, 0) : v + half, max(u - half, 0) : u + half] = 170  # glove grey
     return out
 
 

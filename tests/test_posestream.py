@@ -19,12 +19,17 @@ def _record(i: int, rng: np.random.Generator, *, lost_palm: bool = False) -> dic
     tips_px = rng.uniform(0, 600, (5, 2))
     tips_px[2] = np.nan  # middle cap not seen
     return pose_record(
-        frame_index=i, timestamp_s=i / 30, palm_status="lost" if lost_palm else "measured",
+        frame_index=i,
+        timestamp_s=i / 30,
+        palm_status="lost" if lost_palm else "measured",
         T_camera_palm=None if lost_palm else T,
         digit_statuses=["fixed", "tracked", "lost", "tracked", "predicted"],
-        confidences=[0, 0.9, 0, 0.8, 0.3], tips_px=tips_px,
-        tips_camera=rng.normal(0, 50, (5, 3)), angles_rad=rng.uniform(-0.3, 1.5, (5, 4)),
-        timings_ms={"total_ms": 2.5})
+        confidences=[0, 0.9, 0, 0.8, 0.3],
+        tips_px=tips_px,
+        tips_camera=rng.normal(0, 50, (5, 3)),
+        angles_rad=rng.uniform(-0.3, 1.5, (5, 4)),
+        timings_ms={"total_ms": 2.5},
+    )
 
 
 def test_write_read_round_trip(tmp_path, rng: np.random.Generator) -> None:
@@ -64,11 +69,14 @@ def test_a_torn_last_line_is_skipped(tmp_path, rng: np.random.Generator) -> None
     assert len(read_pose_stream(path)) == 3
 
 
-@pytest.mark.parametrize("content, message", [
-    ('{"format": "other"}\n', "not an imageglove pose-stream line"),
-    ("garbage\n{}\n", "not valid JSON"),
-    ("", "holds no frames"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ('{"format": "other"}\n', "not an imageglove pose-stream line"),
+        ("garbage\n{}\n", "not valid JSON"),
+        ("", "holds no frames"),
+    ],
+)
 def test_bad_streams(tmp_path, content: str, message: str) -> None:
     path = tmp_path / "p.jsonl"
     path.write_text(content)

@@ -44,8 +44,15 @@ class ScriptedCamera:
     session if ``ends``.
     """
 
-    def __init__(self, sessions: list[int], *, refuse: int = 0, ends: bool = False,
-                 period_s: float = 0.0, name: str = "camera 0") -> None:
+    def __init__(
+        self,
+        sessions: list[int],
+        *,
+        refuse: int = 0,
+        ends: bool = False,
+        period_s: float = 0.0,
+        name: str = "camera 0",
+    ) -> None:
         self.name = name
         self.sessions = sessions
         self.refuse = refuse
@@ -86,11 +93,13 @@ def grab_threads() -> list[threading.Thread]:
 
 # -- ReplayCamera ---------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("speed", [1.0, 2.0, 0.5])
 def test_replay_paces_frames_at_its_fps(speed: float) -> None:
     clock = FakeClock()
-    cam = ReplayCamera.from_images(numbered(10), fps=25.0, speed=speed, clock=clock,
-                                   sleep=clock.sleep)
+    cam = ReplayCamera.from_images(
+        numbered(10), fps=25.0, speed=speed, clock=clock, sleep=clock.sleep
+    )
     start = clock.now
     for k in range(10):
         ok, image, t = cam.read()
@@ -115,8 +124,7 @@ def test_replay_keeps_running_when_the_reader_is_late() -> None:
 
 def test_replay_loops_with_timestamps_continuing() -> None:
     clock = FakeClock()
-    cam = ReplayCamera.from_images(numbered(3), fps=10.0, loop=True, clock=clock,
-                                   sleep=clock.sleep)
+    cam = ReplayCamera.from_images(numbered(3), fps=10.0, loop=True, clock=clock, sleep=clock.sleep)
     reads = [cam.read() for _ in range(7)]
     assert [int(img[0, 0, 0]) for _, img, _ in reads] == [0, 1, 2, 0, 1, 2, 0]
     assert [t for _, _, t in reads] == pytest.approx([k / 10 for k in range(7)])
@@ -193,6 +201,7 @@ def test_replay_close_interrupts_a_waiting_read() -> None:
 
 # -- LatestFrameGrabber ---------------------------------------------------------------
 
+
 def test_a_slow_consumer_gets_the_newest_frame_and_stale_ones_are_dropped() -> None:
     cam = ReplayCamera.from_images(numbered(40), fps=100.0)
     delivered = []
@@ -240,8 +249,10 @@ def test_an_unplugged_camera_ends_the_run_cleanly_with_every_frame_accounted() -
     assert indices[-1] == 11  # the last frame before the unplug is not lost
     assert indices == sorted(set(indices))
     assert stats.delivered + stats.dropped == stats.captured == 12
-    assert grabber.ended_reason == ("camera 0 stopped sending frames after 12 frames "
-                                    "(unplugged?); pass --reconnect to wait for it")
+    assert grabber.ended_reason == (
+        "camera 0 stopped sending frames after 12 frames "
+        "(unplugged?); pass --reconnect to wait for it"
+    )
     assert cam.reopen_calls == 0
 
 
@@ -262,12 +273,15 @@ def test_reconnect_resumes_after_an_unplug_and_the_index_goes_on() -> None:
 
 def test_reconnect_gives_up_after_its_timeout() -> None:
     cam = ScriptedCamera([3])  # never comes back
-    with LatestFrameGrabber(cam, reconnect=True, stall_timeout_s=0.05,
-                            reconnect_timeout_s=0.3) as grabber:
+    with LatestFrameGrabber(
+        cam, reconnect=True, stall_timeout_s=0.05, reconnect_timeout_s=0.3
+    ) as grabber:
         assert [f.index for f in grabber][-1] == 2
     assert cam.reopen_calls >= 2
-    assert grabber.ended_reason == ("camera 0 stopped sending frames after 3 frames "
-                                    "(unplugged?) and did not come back within 0.3 s")
+    assert grabber.ended_reason == (
+        "camera 0 stopped sending frames after 3 frames "
+        "(unplugged?) and did not come back within 0.3 s"
+    )
 
 
 def test_a_camera_that_raises_ends_the_run_with_the_reason() -> None:
@@ -333,6 +347,8 @@ def test_grabber_refuses_impossible_timeouts() -> None:
 
 def test_stats_describe() -> None:
     assert GrabberStats(312, 250, 62, 0, 29.94).describe() == (
-        "312 frames captured at 29.9 fps, 250 processed, 62 dropped (stale)")
+        "312 frames captured at 29.9 fps, 250 processed, 62 dropped (stale)"
+    )
     assert GrabberStats(3, 1, 2, 2, math.nan).describe() == (
-        "3 frames captured, 1 processed, 2 dropped (stale), 2 reconnects")
+        "3 frames captured, 1 processed, 2 dropped (stale), 2 reconnects"
+    )

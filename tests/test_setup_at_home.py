@@ -30,8 +30,12 @@ from imageglove.synth.render import SceneOptions
 pytestmark = pytest.mark.slow
 
 #: The user's webcam: not the default (f = 600 px, no distortion).
-WEBCAM = CameraModel(np.array([[560.0, 0.0, 328.0], [0.0, 561.0, 236.0], [0.0, 0.0, 1.0]]),
-                     np.array([-0.12, 0.05, 0.0, 0.0, 0.0]), 640, 480)
+WEBCAM = CameraModel(
+    np.array([[560.0, 0.0, 328.0], [0.0, 561.0, 236.0], [0.0, 0.0, 1.0]]),
+    np.array([-0.12, 0.05, 0.0, 0.0, 0.0]),
+    640,
+    480,
+)
 #: The user's lamp and hand.
 LAMP = SceneOptions(color_temperature_k=3000.0)
 HAND_MM = 185.0 * 0.88
@@ -61,8 +65,7 @@ def home(tmp_path_factory) -> dict[str, Path]:
     hand = default_glove("right", HAND_MM)
     colors = render_sequence("free", WEBCAM, hand, frames=24, seed=1, scene=LAMP)
     # the calibration motion takes about 19 s (docs/calibration-hand.md); 10 fps is plenty
-    calib = render_sequence("calibrate", WEBCAM, hand, frames=186, fps=10.0, seed=2,
-                            scene=LAMP)
+    calib = render_sequence("calibrate", WEBCAM, hand, frames=186, fps=10.0, seed=2, scene=LAMP)
     fist = render_sequence("fist", WEBCAM, hand, frames=40, seed=3, scene=LAMP)
     with PoseStreamWriter(root / "truth.jsonl") as w:
         for rec in fist.truth:
@@ -95,38 +98,91 @@ def test_the_whole_set_up_beats_the_defaults(home: dict[str, Path], capsys) -> N
     defaults = root / "defaults.toml"
     shutil.copy(glove, defaults)
 
-    code, out = _cli(["calibrate", "colors", str(home["colors"]), "--glove", str(glove),
-                      "--calibration", str(camera)], capsys)
+    code, out = _cli(
+        [
+            "calibrate",
+            "colors",
+            str(home["colors"]),
+            "--glove",
+            str(glove),
+            "--calibration",
+            str(camera),
+        ],
+        capsys,
+    )
     assert code == 0, out
-    code, out = _cli(["calibrate", "hand", str(home["calibrate"]), "--glove", str(glove),
-                      "--calibration", str(camera), "--fps", "10", "--out", str(glove)], capsys)
+    code, out = _cli(
+        [
+            "calibrate",
+            "hand",
+            str(home["calibrate"]),
+            "--glove",
+            str(glove),
+            "--calibration",
+            str(camera),
+            "--fps",
+            "10",
+            "--out",
+            str(glove),
+        ],
+        capsys,
+    )
     assert code == 0, out
 
-    code, out = _cli(["doctor", str(home["fist"]), "--calibration", str(camera), "--glove",
-                      str(glove), "--json"], capsys)
+    code, out = _cli(
+        [
+            "doctor",
+            str(home["fist"]),
+            "--calibration",
+            str(camera),
+            "--glove",
+            str(glove),
+            "--json",
+        ],
+        capsys,
+    )
     assert code == 0, out
     checks = {c["name"]: c["status"] for c in json.loads(out)["checks"]}
     assert checks["marker"] == "ok" and checks["caps"] in ("ok", "warn")
     assert checks["cap colours"] == "ok" and checks["hand"] == "ok"
 
     default_camera_file = root / "default-camera.yaml"
-    save_camera(CameraModel(np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]),
-                            np.zeros(5), 640, 480), default_camera_file)
+    save_camera(
+        CameraModel(
+            np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]]), np.zeros(5), 640, 480
+        ),
+        default_camera_file,
+    )
     results = {}
-    for name, cam_file, profile in (("defaults", default_camera_file, defaults),
-                                    ("calibrated", camera, glove)):
+    for name, cam_file, profile in (
+        ("defaults", default_camera_file, defaults),
+        ("calibrated", camera, glove),
+    ):
         poses = root / f"{name}.jsonl"
-        code, out = _cli(["track", str(home["fist"]), "--calibration", str(cam_file), "--glove",
-                          str(profile), "--out", str(poses)], capsys)
+        code, out = _cli(
+            [
+                "track",
+                str(home["fist"]),
+                "--calibration",
+                str(cam_file),
+                "--glove",
+                str(profile),
+                "--out",
+                str(poses),
+            ],
+            capsys,
+        )
         assert code == 0, out
         results[name] = score(read_pose_stream(poses), read_pose_stream(home["truth"]))
     before, after = results["defaults"], results["calibrated"]
-    print(f"focal {cam.fx:.2f} / {cam.fy:.2f} px (true {WEBCAM.fx:g} / {WEBCAM.fy:g}); "
-          f"defaults: tracked {before['tracked_fraction']}, tips "
-          f"{before['fingertip_error_mm_median']} mm; calibrated: tracked "
-          f"{after['tracked_fraction']:.3f}, tips {after['fingertip_error_mm_median']:.2f} / "
-          f"{after['fingertip_error_mm_p95']:.2f} mm, palm "
-          f"{after['palm_translation_error_mm_median']:.2f} mm")
+    print(
+        f"focal {cam.fx:.2f} / {cam.fy:.2f} px (true {WEBCAM.fx:g} / {WEBCAM.fy:g}); "
+        f"defaults: tracked {before['tracked_fraction']}, tips "
+        f"{before['fingertip_error_mm_median']} mm; calibrated: tracked "
+        f"{after['tracked_fraction']:.3f}, tips {after['fingertip_error_mm_median']:.2f} / "
+        f"{after['fingertip_error_mm_p95']:.2f} mm, palm "
+        f"{after['palm_translation_error_mm_median']:.2f} mm"
+    )
     assert before["tracked_fraction"] < 0.2  # the lamp defeats the nominal colours
     assert after["tracked_fraction"] > 0.95
     assert after["fingertip_error_mm_median"] < 3.0

@@ -20,8 +20,9 @@ from imageglove.synth.render import CLOTH_RGB
 GLOVE = default_glove()
 CAMERA = default_camera()
 #: An open hand: fingers straight, the thumb out to the side, nothing over the marker.
-OPEN_DEG = np.array([[60.0, 0.0, 0.0, 0.0], [5.0, 0, 0, 0], [0, 0, 0, 0], [-4.0, 0, 0, 0],
-                     [-8.0, 0, 0, 0]])
+OPEN_DEG = np.array(
+    [[60.0, 0.0, 0.0, 0.0], [5.0, 0, 0, 0], [0, 0, 0, 0], [-4.0, 0, 0, 0], [-8.0, 0, 0, 0]]
+)
 CLEAN = SceneOptions(noise_sigma=0.0, clutter=False)
 
 
@@ -30,8 +31,14 @@ def clean_renderer() -> GloveRenderer:
     return GloveRenderer(CAMERA, GLOVE, options=CLEAN, rng=np.random.default_rng(1))
 
 
-def _pose(distance_mm: float, *, tilt_deg: float = 0.0, turn_deg: float = 0.0,
-          spin_deg: float = 0.0, offset_mm: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+def _pose(
+    distance_mm: float,
+    *,
+    tilt_deg: float = 0.0,
+    turn_deg: float = 0.0,
+    spin_deg: float = 0.0,
+    offset_mm: tuple[float, float] = (0.0, 0.0),
+) -> np.ndarray:
     """T_camera_palm: the palm facing the camera at ``distance_mm``, then tilted about its
     x axis, turned about its y axis and spun about its z axis (degrees)."""
     R = np.diag([1.0, -1.0, -1.0])
@@ -46,8 +53,13 @@ def _pose(distance_mm: float, *, tilt_deg: float = 0.0, turn_deg: float = 0.0,
 
 
 def _project_oracle(camera: CameraModel, points_camera: np.ndarray) -> np.ndarray:
-    uv, _ = cv2.projectPoints(points_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
-                              camera.camera_matrix, camera.dist_coeffs)
+    uv, _ = cv2.projectPoints(
+        points_camera.reshape(-1, 1, 3),
+        np.zeros(3),
+        np.zeros(3),
+        camera.camera_matrix,
+        camera.dist_coeffs,
+    )
     return uv.reshape(-1, 2)
 
 
@@ -59,8 +71,9 @@ def _marker_corners_px(T: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- pixel centres
 
 
-def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, white: float, black: float
-                      ) -> np.ndarray:
+def _edge_fit_corners(
+    gray: np.ndarray, corners: np.ndarray, white: float, black: float
+) -> np.ndarray:
     """Marker corners from its four border edges, each a line through sub-pixel edge points.
 
     Across a straight edge, the sum over a pixel column (or row) of the white fraction
@@ -77,19 +90,20 @@ def _edge_fit_corners(gray: np.ndarray, corners: np.ndarray, white: float, black
         a, b = (0, 1) if horizontal else (1, 0)  # run along axis a, measure along axis b
         outward = np.sign((p + q)[b] / 2 - centre[b])
         samples = []
-        for s in np.arange(np.ceil(min(p[a], q[a]) + 0.2 * abs(q[a] - p[a])),
-                           max(p[a], q[a]) - 0.2 * abs(q[a] - p[a])):
+        for s in np.arange(
+            np.ceil(min(p[a], q[a]) + 0.2 * abs(q[a] - p[a])),
+            max(p[a], q[a]) - 0.2 * abs(q[a] - p[a]),
+        ):
             predicted = p[b] + (q[b] - p[b]) * (s - p[a]) / (q[a] - p[a])
             lo, hi = int(round(predicted)) - 3, int(round(predicted)) + 3
-            strip = gray[lo:hi + 1, int(s)] if horizontal else gray[int(s), lo:hi + 1]
+            strip = gray[lo : hi + 1, int(s)] if horizontal else gray[int(s), lo : hi + 1]
             white_sum = float(np.sum((strip - black) / (white - black)))
             edge = lo - 0.5 + white_sum if outward < 0 else hi + 0.5 - white_sum
             samples.append((s, edge))
         s, e = np.array(samples).T
         slope, intercept = np.polyfit(s, e, 1)
         # The line a·x + b·y = c in image coordinates (x = u, y = v).
-        line = (np.array([-slope, 1.0]) if horizontal else np.array([1.0, -slope]),
-                intercept)
+        line = (np.array([-slope, 1.0]) if horizontal else np.array([1.0, -slope]), intercept)
         lines.append(line)
     out = np.empty((4, 2))
     for k in range(4):
@@ -105,20 +119,25 @@ def _border_levels(gray: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     along = np.linspace(-h / 2, h / 2, 5)
     levels = []
     for offset in (h + 5.0, h - cell / 2):
-        pts = np.concatenate([np.column_stack([along, np.full(5, offset)]),
-                              np.column_stack([along, np.full(5, -offset)]),
-                              np.column_stack([np.full(5, offset), along]),
-                              np.column_stack([np.full(5, -offset), along])])
+        pts = np.concatenate(
+            [
+                np.column_stack([along, np.full(5, offset)]),
+                np.column_stack([along, np.full(5, -offset)]),
+                np.column_stack([np.full(5, offset), along]),
+                np.column_stack([np.full(5, -offset), along]),
+            ]
+        )
         pts = np.column_stack([pts, np.zeros(len(pts))])
         uv = np.round(_project_oracle(CAMERA, pts @ T[:3, :3].T + T[:3, 3])).astype(int)
-        levels.append(float(np.median([gray[v - 1:v + 2, u - 1:u + 2].mean() for u, v in uv])))
+        levels.append(float(np.median([gray[v - 1 : v + 2, u - 1 : u + 2].mean() for u, v in uv])))
     return levels[0], levels[1]
 
 
 POSES = {
     "fronto-parallel": dict(distance_mm=380.0, offset_mm=(7.3, -23.1)),
-    "tilted 40°": dict(distance_mm=420.0, tilt_deg=40.0, turn_deg=-15.0, spin_deg=12.0,
-                       offset_mm=(-31.0, 12.4)),
+    "tilted 40°": dict(
+        distance_mm=420.0, tilt_deg=40.0, turn_deg=-15.0, spin_deg=12.0, offset_mm=(-31.0, 12.4)
+    ),
     "turned 50°": dict(distance_mm=330.0, turn_deg=50.0, spin_deg=-25.0, offset_mm=(20.0, 5.0)),
 }
 
@@ -129,11 +148,13 @@ def test_marker_edges_land_on_projected_corners(pose: dict, rng: np.random.Gener
     cv2.projectPoints puts the true corners: the pixel-centre convention holds."""
     T = _pose(**pose)
     renderer = GloveRenderer(CAMERA, GLOVE, rng=rng)  # default scene: clutter and noise
-    gray = cv2.cvtColor(renderer.render(T, np.radians(OPEN_DEG)).image_bgr,
-                        cv2.COLOR_BGR2GRAY).astype(np.float64)
+    gray = cv2.cvtColor(
+        renderer.render(T, np.radians(OPEN_DEG)).image_bgr, cv2.COLOR_BGR2GRAY
+    ).astype(np.float64)
     truth = _marker_corners_px(T)
-    fitted = _edge_fit_corners(gray, truth + rng.uniform(-1.0, 1.0, (4, 2)),
-                               *_border_levels(gray, T))
+    fitted = _edge_fit_corners(
+        gray, truth + rng.uniform(-1.0, 1.0, (4, 2)), *_border_levels(gray, T)
+    )
     np.testing.assert_allclose(np.linalg.norm(fitted - truth, axis=1), 0.0, atol=0.08)
 
 
@@ -145,11 +166,13 @@ def _ideal_marker(T: np.ndarray, rows: slice, cols: slice, k: int = 16) -> np.nd
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
     side = 64 * (dictionary.markerSize + 2)
     paper = np.ones((side * 3 // 2, side * 3 // 2), dtype=np.float32)
-    paper[side // 4:side // 4 + side, side // 4:side // 4 + side] = cv2.aruco.generateImageMarker(
-        dictionary, spec.marker_id, side, borderBits=1) / 255.0
+    paper[side // 4 : side // 4 + side, side // 4 : side // 4 + side] = (
+        cv2.aruco.generateImageMarker(dictionary, spec.marker_id, side, borderBits=1) / 255.0
+    )
     tau, half = side / spec.size_mm, 0.75 * spec.size_mm
-    mm_from_texel = np.array([[1 / tau, 0, 0.5 / tau - half], [0, -1 / tau, half - 0.5 / tau],
-                              [0, 0, 1]])
+    mm_from_texel = np.array(
+        [[1 / tau, 0, 0.5 / tau - half], [0, -1 / tau, half - 0.5 / tau], [0, 0, 1]]
+    )
     fine = CAMERA.scaled(k)
     crop = np.array([[1.0, 0, -cols.start * k], [0, 1.0, -rows.start * k], [0, 0, 1]])
     H = crop @ fine.camera_matrix @ T[:3, [0, 1, 3]] @ mm_from_texel
@@ -159,23 +182,26 @@ def _ideal_marker(T: np.ndarray, rows: slice, cols: slice, k: int = 16) -> np.nd
 
 
 def _subpix(gray: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    refined = cv2.cornerSubPix(gray, corners.reshape(4, 1, 2).astype(np.float32), (5, 5),
-                               (-1, -1), (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50,
-                                          1e-3))
+    refined = cv2.cornerSubPix(
+        gray,
+        corners.reshape(4, 1, 2).astype(np.float32),
+        (5, 5),
+        (-1, -1),
+        (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-3),
+    )
     return refined.reshape(4, 2).astype(np.float64)
 
 
-@pytest.mark.parametrize("pose", [POSES["fronto-parallel"], POSES["tilted 40°"]],
-                         ids=["fronto-parallel", "tilted 40°"])
-def test_aruco_corners_refined_like_an_ideal_image(pose: dict, rng: np.random.Generator
-                                                   ) -> None:
+@pytest.mark.parametrize(
+    "pose", [POSES["fronto-parallel"], POSES["tilted 40°"]], ids=["fronto-parallel", "tilted 40°"]
+)
+def test_aruco_corners_refined_like_an_ideal_image(pose: dict, rng: np.random.Generator) -> None:
     """cv2.aruco finds the marker; cornerSubPix moves its corners where it moves them on an
     ideal (exactly warped, area-sampled) image of the same pose. What remains is
     cornerSubPix's own bias at L-shaped corners (0.1–0.2 px, also on the ideal image)."""
     T = _pose(**pose)
     renderer = GloveRenderer(CAMERA, GLOVE, rng=rng)
-    gray = cv2.cvtColor(renderer.render(T, np.radians(OPEN_DEG)).image_bgr,
-                        cv2.COLOR_BGR2GRAY)
+    gray = cv2.cvtColor(renderer.render(T, np.radians(OPEN_DEG)).image_bgr, cv2.COLOR_BGR2GRAY)
     spec = GLOVE.marker
     dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
     corners, ids, _ = cv2.aruco.ArucoDetector(dictionary).detectMarkers(gray)
@@ -191,8 +217,9 @@ def test_aruco_corners_refined_like_an_ideal_image(pose: dict, rng: np.random.Ge
     np.testing.assert_allclose(np.linalg.norm(rendered - truth, axis=1), 0.0, atol=0.25)
 
 
-def _cap_centroid(renderer: GloveRenderer, T: np.ndarray, digit: int, *,
-                  camera: CameraModel = CAMERA) -> np.ndarray:
+def _cap_centroid(
+    renderer: GloveRenderer, T: np.ndarray, digit: int, *, camera: CameraModel = CAMERA
+) -> np.ndarray:
     """Coverage-weighted centroid (u, v) of one cap, found by unmixing every pixel near it
     into cap colour, cloth colour and the bare background (flat shading, no noise)."""
     image = renderer.render(T, np.radians(OPEN_DEG)).image_bgr.astype(np.float64)
@@ -201,11 +228,13 @@ def _cap_centroid(renderer: GloveRenderer, T: np.ndarray, digit: int, *,
     u, v = np.round(camera.project(_tips_camera(T)[digit])).astype(int)
     window = (slice(v - 25, v + 26), slice(u - 25, u + 26))
     bg = background[window].reshape(-1, 3)
-    basis = np.stack([GLOVE.cap_colors_bgr[digit] - bg, np.array(CLOTH_RGB[::-1]) - bg],
-                     axis=-1)  # (n, 3, 2)
-    solved = np.linalg.solve(basis.transpose(0, 2, 1) @ basis,
-                             basis.transpose(0, 2, 1) @ (image[window].reshape(-1, 3)
-                                                         - bg)[..., None])
+    basis = np.stack(
+        [GLOVE.cap_colors_bgr[digit] - bg, np.array(CLOTH_RGB[::-1]) - bg], axis=-1
+    )  # (n, 3, 2)
+    solved = np.linalg.solve(
+        basis.transpose(0, 2, 1) @ basis,
+        basis.transpose(0, 2, 1) @ (image[window].reshape(-1, 3) - bg)[..., None],
+    )
     alpha = np.clip(solved[:, 0, 0], 0.0, 1.0).reshape(51, 51)
     vv, uu = np.mgrid[window]
     return np.array([np.sum(alpha * uu), np.sum(alpha * vv)]) / np.sum(alpha)
@@ -228,8 +257,12 @@ def test_cap_silhouette_centroid_is_projected_centre(target_px: tuple[float, flo
     """A cap's silhouette centroid is the projection of its centre (the tip) within 0.2 px
     on the optical axis and 20° off it, and within 0.05 px the centre of the sphere's exact
     silhouette (perspective moves that off the projected centre by ~0.1 px at 20°)."""
-    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(
-        noise_sigma=0.0, clutter=False, ambient=1.0), rng=np.random.default_rng(3))
+    renderer = GloveRenderer(
+        CAMERA,
+        GLOVE,
+        options=SceneOptions(noise_sigma=0.0, clutter=False, ambient=1.0),
+        rng=np.random.default_rng(3),
+    )
     T = _pose(400.0)
     tip = CAMERA.pixel_to_ray(np.array(target_px)) * 400.0
     T[:3, 3] += tip - _tips_camera(T)[2]
@@ -291,10 +324,14 @@ def test_image_border_counts_as_not_visible(clean_renderer: GloveRenderer) -> No
     """With the marker's centre on the image's left edge half of it is in view; a cap
     centred on the edge is half visible."""
     T = _pose(450.0)
-    T[:3, 3] = CAMERA.pixel_to_ray(np.array([-0.5, 300.0])) * 450.0 / CAMERA.pixel_to_ray(
-        np.array([-0.5, 300.0]))[2]
+    T[:3, 3] = (
+        CAMERA.pixel_to_ray(np.array([-0.5, 300.0]))
+        * 450.0
+        / CAMERA.pixel_to_ray(np.array([-0.5, 300.0]))[2]
+    )
     assert clean_renderer.render(T, np.radians(OPEN_DEG)).truth.marker_visible_fraction == (
-        pytest.approx(0.5, abs=0.01))
+        pytest.approx(0.5, abs=0.01)
+    )
     T = _pose(450.0)
     tip = CAMERA.pixel_to_ray(np.array([319.5, -0.5]))
     T[:3, 3] += tip * 450.0 / tip[2] - _tips_camera(T)[2]
@@ -305,8 +342,12 @@ def test_image_border_counts_as_not_visible(clean_renderer: GloveRenderer) -> No
 # --------------------------------------------------------------------------- truth
 
 
-DISTORTED = CameraModel(CAMERA.camera_matrix, np.array([-0.28, 0.11, 0.001, -0.0008, -0.02]),
-                        CAMERA.width, CAMERA.height)
+DISTORTED = CameraModel(
+    CAMERA.camera_matrix,
+    np.array([-0.28, 0.11, 0.001, -0.0008, -0.02]),
+    CAMERA.width,
+    CAMERA.height,
+)
 
 
 @pytest.mark.parametrize("camera", [CAMERA, DISTORTED], ids=["pinhole", "distorted"])
@@ -327,15 +368,20 @@ def test_truth_matches_the_hand_model(camera: CameraModel, rng: np.random.Genera
 
 def test_rendering_honours_lens_distortion() -> None:
     """Under strong barrel distortion a cap still lands on its distorted projection."""
-    renderer = GloveRenderer(DISTORTED, GLOVE, options=SceneOptions(
-        noise_sigma=0.0, clutter=False, ambient=1.0), rng=np.random.default_rng(4))
+    renderer = GloveRenderer(
+        DISTORTED,
+        GLOVE,
+        options=SceneOptions(noise_sigma=0.0, clutter=False, ambient=1.0),
+        rng=np.random.default_rng(4),
+    )
     T = _pose(400.0)
     target = DISTORTED.pixel_to_ray(np.array([500.0, 110.0]))
     T[:3, 3] += target * 400.0 / target[2] - _tips_camera(T)[2]
     expected = _project_oracle(DISTORTED, _tips_camera(T)[2])[0]
     assert np.linalg.norm(expected - CAMERA.project(_tips_camera(T)[2])) > 5.0
-    np.testing.assert_allclose(_cap_centroid(renderer, T, digit=2, camera=DISTORTED),
-                               expected, atol=0.2)
+    np.testing.assert_allclose(
+        _cap_centroid(renderer, T, digit=2, camera=DISTORTED), expected, atol=0.2
+    )
 
 
 def test_same_seed_same_frame(rng: np.random.Generator) -> None:
@@ -347,24 +393,42 @@ def test_same_seed_same_frame(rng: np.random.Generator) -> None:
     assert first.image_bgr.dtype == np.uint8
 
 
-@pytest.mark.parametrize(("T", "angles"), [
-    (np.eye(4)[:3], np.zeros((5, 4))),
-    (np.eye(4), np.zeros((4, 5))),
-    (np.diag([1.0, 1.0, 2.0, 1.0]), np.zeros((5, 4))),
-    (np.eye(4), np.full((5, 4), np.nan)),
-], ids=["T 3x4", "angles 4x5", "T not rigid", "angles nan"])
-def test_render_rejects_bad_input(clean_renderer: GloveRenderer, T: np.ndarray,
-                                  angles: np.ndarray) -> None:
+@pytest.mark.parametrize(
+    ("T", "angles"),
+    [
+        (np.eye(4)[:3], np.zeros((5, 4))),
+        (np.eye(4), np.zeros((4, 5))),
+        (np.diag([1.0, 1.0, 2.0, 1.0]), np.zeros((5, 4))),
+        (np.eye(4), np.full((5, 4), np.nan)),
+    ],
+    ids=["T 3x4", "angles 4x5", "T not rigid", "angles nan"],
+)
+def test_render_rejects_bad_input(
+    clean_renderer: GloveRenderer, T: np.ndarray, angles: np.ndarray
+) -> None:
     with pytest.raises(InputError):
         clean_renderer.render(T, angles)
 
 
-@pytest.mark.parametrize("options", [
-    dict(supersample=0), dict(marker_supersample=3, supersample=2), dict(noise_sigma=-1.0),
-    dict(ambient=1.5), dict(color_temperature_k=1000.0), dict(color_temperature_k=float("nan")),
-    dict(white_balance_k=30000.0), dict(motion_blur_px=-1.0), dict(motion_blur_px=float("inf")),
-    dict(chroma_subsample="4:1:1"), dict(jpeg_quality=0), dict(jpeg_quality=101),
-    dict(jpeg_quality=50.5), dict(jpeg_quality=True)])
+@pytest.mark.parametrize(
+    "options",
+    [
+        dict(supersample=0),
+        dict(marker_supersample=3, supersample=2),
+        dict(noise_sigma=-1.0),
+        dict(ambient=1.5),
+        dict(color_temperature_k=1000.0),
+        dict(color_temperature_k=float("nan")),
+        dict(white_balance_k=30000.0),
+        dict(motion_blur_px=-1.0),
+        dict(motion_blur_px=float("inf")),
+        dict(chroma_subsample="4:1:1"),
+        dict(jpeg_quality=0),
+        dict(jpeg_quality=101),
+        dict(jpeg_quality=50.5),
+        dict(jpeg_quality=True),
+    ],
+)
 def test_scene_options_are_validated(options: dict) -> None:
     with pytest.raises(InputError, match="SceneOptions: " + next(iter(options))):
         SceneOptions(**options)
@@ -385,8 +449,9 @@ CLEAR = [m for m in MotionName if m is not MotionName.CURL]
 
 
 @pytest.mark.parametrize("name", list(MotionName))
-def test_motion_stays_inside_the_joint_limits(motions: dict[MotionName, Motion],
-                                              name: MotionName) -> None:
+def test_motion_stays_inside_the_joint_limits(
+    motions: dict[MotionName, Motion], name: MotionName
+) -> None:
     motion = motions[name]
     limits = GLOVE.hand.limits_rad()
     assert motion.angles_rad.shape == (90, 5, 4)
@@ -405,8 +470,9 @@ def test_motion_is_smooth(motions: dict[MotionName, Motion], name: MotionName) -
     """At 30 fps no joint moves more than 6° and the palm no more than 15 mm or 4° a frame."""
     motion = motions[name]
     if name in PERFORMED_FRAMES:
-        motion = make_motion(name, GLOVE, n_frames=PERFORMED_FRAMES[name],
-                             rng=np.random.default_rng(11))
+        motion = make_motion(
+            name, GLOVE, n_frames=PERFORMED_FRAMES[name], rng=np.random.default_rng(11)
+        )
     assert np.degrees(np.abs(np.diff(motion.angles_rad, axis=0))).max() < 6.0
     T = motion.T_camera_palm
     assert np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1).max() < 15.0
@@ -428,8 +494,9 @@ def test_motion_is_deterministic_for_a_seed(name: MotionName) -> None:
 def test_fist_closes_on_the_coupling_and_opens_again(motions: dict[MotionName, Motion]) -> None:
     angles = motions[MotionName.FIST].angles_rad
     middle = GLOVE.hand.digit("middle")
-    np.testing.assert_allclose(angles[:, 2], middle.coupled_angles(angles[:, 2, 2],
-                                                                   angles[:, 2, 0]), atol=1e-9)
+    np.testing.assert_allclose(
+        angles[:, 2], middle.coupled_angles(angles[:, 2, 2], angles[:, 2, 0]), atol=1e-9
+    )
     assert np.degrees(angles[45, 1:, 2]).min() > 75.0  # closed
     assert np.degrees(angles[[0, -1], 1:, 2]).max() < 10.0  # open at both ends
     assert np.degrees(angles[45, 0, 2]) > 30.0  # the thumb closes too
@@ -439,8 +506,8 @@ def test_scissors_keeps_index_and_middle_extended(motions: dict[MotionName, Moti
     angles = np.degrees(motions[MotionName.SCISSORS].angles_rad[45])
     assert angles[1:3, 2].max() < 10.0 and angles[3:, 2].min() > 70.0
 
-def test_thesis_experiments_hold_abduction_at_mid_range(motions: dict[MotionName, Motion]
-                                                        ) -> None:
+
+def test_thesis_experiments_hold_abduction_at_mid_range(motions: dict[MotionName, Motion]) -> None:
     for name in (MotionName.FIST, MotionName.SCISSORS, MotionName.OPEN):
         np.testing.assert_allclose(motions[name].angles_rad[:, 1:, 0], 0.0, atol=1e-12)
 
@@ -462,8 +529,10 @@ def test_marker_visible_in_most_frames(motions: dict[MotionName, Motion], name: 
     nine frames out of ten (every third frame checked)."""
     renderer = GloveRenderer(CAMERA, GLOVE, options=CLEAN, rng=np.random.default_rng(2))
     motion = motions[name]
-    visible = [renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth
-               .marker_visible_fraction for k in range(0, len(motion), 3)]
+    visible = [
+        renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth.marker_visible_fraction
+        for k in range(0, len(motion), 3)
+    ]
     assert np.mean(np.array(visible) >= 0.8) >= 0.9
 
 
@@ -494,8 +563,9 @@ def test_still_is_still(motions: dict[MotionName, Motion]) -> None:
 def test_sweep_moves_every_tip_at_half_a_metre_per_second(fps: float) -> None:
     from imageglove.synth.motions import SWEEP_RADIUS_MM, SWEEP_SPEED_MM_S
 
-    motion = make_motion(MotionName.SWEEP, GLOVE, n_frames=60, fps=fps,
-                         rng=np.random.default_rng(4))
+    motion = make_motion(
+        MotionName.SWEEP, GLOVE, n_frames=60, fps=fps, rng=np.random.default_rng(4)
+    )
     T = motion.T_camera_palm
     assert np.all(T[:, :3, :3] == T[:1, :3, :3])  # translation only
     assert np.all(motion.angles_rad == motion.angles_rad[:1])  # fingers fixed
@@ -507,9 +577,12 @@ def test_sweep_moves_every_tip_at_half_a_metre_per_second(fps: float) -> None:
 
 
 def test_sweep_and_still_stay_in_view() -> None:
-    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(
-        noise_sigma=0.0, clutter=False, supersample=1, marker_supersample=1),
-        rng=np.random.default_rng(2))
+    renderer = GloveRenderer(
+        CAMERA,
+        GLOVE,
+        options=SceneOptions(noise_sigma=0.0, clutter=False, supersample=1, marker_supersample=1),
+        rng=np.random.default_rng(2),
+    )
     motion = make_motion(MotionName.SWEEP, GLOVE, n_frames=24, rng=np.random.default_rng(5))
     for k in range(0, 24, 4):
         truth = renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth
@@ -524,12 +597,17 @@ def test_curl_hides_caps_behind_other_digits(handedness: str) -> None:
     from imageglove.glove import default_glove
 
     glove = default_glove(handedness)
-    renderer = GloveRenderer(CAMERA, glove, options=SceneOptions(
-        noise_sigma=0.0, clutter=False, supersample=1, marker_supersample=1),
-        rng=np.random.default_rng(2))
+    renderer = GloveRenderer(
+        CAMERA,
+        glove,
+        options=SceneOptions(noise_sigma=0.0, clutter=False, supersample=1, marker_supersample=1),
+        rng=np.random.default_rng(2),
+    )
     motion = make_motion(MotionName.CURL, glove, rng=np.random.default_rng(11))
-    truths = [renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth
-              for k in range(0, len(motion), 3)]
+    truths = [
+        renderer.render(motion.T_camera_palm[k], motion.angles_rad[k]).truth
+        for k in range(0, len(motion), 3)
+    ]
     caps = np.array([t.cap_visible_fraction for t in truths])
     marker = np.array([t.marker_visible_fraction for t in truths])
     assert np.mean(caps[:, 1:] < 0.05) > 0.1
@@ -555,18 +633,26 @@ def test_tilt_override() -> None:
 
 
 def test_distance_range_override() -> None:
-    free = make_motion(MotionName.FREE, GLOVE, distance_mm=800.0,
-                       distance_range_ratio=(0.95, 1.05), rng=np.random.default_rng(3))
+    free = make_motion(
+        MotionName.FREE,
+        GLOVE,
+        distance_mm=800.0,
+        distance_range_ratio=(0.95, 1.05),
+        rng=np.random.default_rng(3),
+    )
     depth = free.T_camera_palm[:, 2, 3]
     assert 760.0 - 1e-9 <= depth.min() and depth.max() <= 840.0 + 1e-9 and np.ptp(depth) > 40
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    (dict(name=MotionName.STILL, distance_range_ratio=(0.9, 1.1)), "does not apply"),
-    (dict(name=MotionName.FIST, distance_range_ratio=(1.1, 0.9)), "0 < lo <= hi"),
-    (dict(name=MotionName.FIST, tilt_deg=95.0), "tilt_deg"),
-    (dict(name=MotionName.FIST, tilt_deg=float("nan")), "tilt_deg"),
-])
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        (dict(name=MotionName.STILL, distance_range_ratio=(0.9, 1.1)), "does not apply"),
+        (dict(name=MotionName.FIST, distance_range_ratio=(1.1, 0.9)), "0 < lo <= hi"),
+        (dict(name=MotionName.FIST, tilt_deg=95.0), "tilt_deg"),
+        (dict(name=MotionName.FIST, tilt_deg=float("nan")), "tilt_deg"),
+    ],
+)
 def test_motion_options_are_validated(kwargs: dict, needle: str) -> None:
     with pytest.raises(InputError, match=needle):
         make_motion(glove=GLOVE, rng=np.random.default_rng(0), **kwargs)
@@ -574,12 +660,20 @@ def test_motion_options_are_validated(kwargs: dict, needle: str) -> None:
 
 def test_recorded_motions_keep_their_names() -> None:
     m = make_motion(MotionName.OPEN, GLOVE, n_frames=3, rng=np.random.default_rng(0))
-    rec = Motion(name="mocap:demo", timestamps_s=m.timestamps_s, T_camera_palm=m.T_camera_palm,
-                 angles_rad=m.angles_rad)
+    rec = Motion(
+        name="mocap:demo",
+        timestamps_s=m.timestamps_s,
+        T_camera_palm=m.T_camera_palm,
+        angles_rad=m.angles_rad,
+    )
     assert rec.name == "mocap:demo" and m.name is MotionName.OPEN
     with pytest.raises(InputError, match="non-empty"):
-        Motion(name="", timestamps_s=m.timestamps_s, T_camera_palm=m.T_camera_palm,
-               angles_rad=m.angles_rad)
+        Motion(
+            name="",
+            timestamps_s=m.timestamps_s,
+            T_camera_palm=m.T_camera_palm,
+            angles_rad=m.angles_rad,
+        )
 
 
 # --------------------------------------------------------------------------- camera effects
@@ -591,8 +685,12 @@ def open_hand() -> tuple[np.ndarray, np.ndarray]:
 
 
 def _render(hand: tuple[np.ndarray, np.ndarray], **options) -> np.ndarray:
-    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(
-        noise_sigma=0.0, clutter=False, **options), rng=np.random.default_rng(1))
+    renderer = GloveRenderer(
+        CAMERA,
+        GLOVE,
+        options=SceneOptions(noise_sigma=0.0, clutter=False, **options),
+        rng=np.random.default_rng(1),
+    )
     return renderer.render(*hand).image_bgr
 
 
@@ -605,8 +703,11 @@ def test_chroma_subsampling_blurs_chroma_not_luma(open_hand) -> None:
         assert np.percentile(np.abs(y1[..., 0] - y0[..., 0]), 99.9) <= 2.0
         # chroma: the caps' edges bleed, and chroma detail goes along the halved axes
         assert np.abs(y1[..., 1:] - y0[..., 1:]).max() > 20
-        kept = [np.abs(np.diff(y1[..., 1:], axis=axis)).sum()
-                / np.abs(np.diff(y0[..., 1:], axis=axis)).sum() for axis in (0, 1)]
+        kept = [
+            np.abs(np.diff(y1[..., 1:], axis=axis)).sum()
+            / np.abs(np.diff(y0[..., 1:], axis=axis)).sum()
+            for axis in (0, 1)
+        ]
         for axis in axes:
             assert kept[axis] < 0.7, (mode, axis, kept)
         if mode == "4:2:2":  # rows keep their full chroma resolution
@@ -615,11 +716,14 @@ def test_chroma_subsampling_blurs_chroma_not_luma(open_hand) -> None:
 
 def test_jpeg_quantises_more_at_lower_quality(open_hand) -> None:
     sharp = _render(open_hand).astype(float)
-    errors = [np.abs(_render(open_hand, jpeg_quality=q).astype(float) - sharp).mean()
-              for q in (95, 60, 20)]
+    errors = [
+        np.abs(_render(open_hand, jpeg_quality=q).astype(float) - sharp).mean()
+        for q in (95, 60, 20)
+    ]
     assert 0 < errors[0] < errors[1] < errors[2]
-    np.testing.assert_array_equal(_render(open_hand, jpeg_quality=60),
-                                  _render(open_hand, jpeg_quality=60))
+    np.testing.assert_array_equal(
+        _render(open_hand, jpeg_quality=60), _render(open_hand, jpeg_quality=60)
+    )
 
 
 def test_color_temperature_casts_the_background(open_hand) -> None:
@@ -637,12 +741,14 @@ def test_color_temperature_casts_the_background(open_hand) -> None:
     for kelvin in (3000.0, 6500.0):
         cast = _render(open_hand, color_temperature_k=kelvin)[corner].astype(float)
         ratios[kelvin] = (linear(cast[..., 0]) / linear(cast[..., 2])).mean() / (
-            linear(neutral[..., 0]) / linear(neutral[..., 2])).mean()
+            linear(neutral[..., 0]) / linear(neutral[..., 2])
+        ).mean()
         g = white_balance_gains(kelvin, 5500.0)
         assert ratios[kelvin] == pytest.approx(g[2] / g[0], rel=0.03)
     assert ratios[3000.0] < 0.3 and 1.1 < ratios[6500.0] < 1.5
-    np.testing.assert_array_equal(_render(open_hand, color_temperature_k=4000.0,
-                                          white_balance_k=4000.0), _render(open_hand))
+    np.testing.assert_array_equal(
+        _render(open_hand, color_temperature_k=4000.0, white_balance_k=4000.0), _render(open_hand)
+    )
 
 
 def test_white_balance_gains_keep_white_luminance() -> None:
@@ -662,8 +768,9 @@ def test_motion_blur_matches_an_exposure_of_the_moving_hand(open_hand, motion_px
     17 sharp frames of the hand shifted along the line (translated parallel to the image at
     the palm's depth). The background stays exactly sharp."""
     options = dict(noise_sigma=0.0, clutter=True)
-    plain = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(**options),
-                          rng=np.random.default_rng(1))
+    plain = GloveRenderer(
+        CAMERA, GLOVE, options=SceneOptions(**options), rng=np.random.default_rng(1)
+    )
     T, angles = open_hand
     sharp = plain.render(T, angles).image_bgr.astype(float)
     d = np.asarray(motion_px) / np.hypot(*motion_px)
@@ -672,8 +779,12 @@ def test_motion_blur_matches_an_exposure_of_the_moving_hand(open_hand, motion_px
         T_s = T.copy()
         T_s[:2, 3] += s_px * d * T[2, 3] / CAMERA.fx
         exposure += plain.render(T_s, angles).image_bgr / 17.0
-    renderer = GloveRenderer(CAMERA, GLOVE, options=SceneOptions(motion_blur_px=8.0, **options),
-                             rng=np.random.default_rng(1))
+    renderer = GloveRenderer(
+        CAMERA,
+        GLOVE,
+        options=SceneOptions(motion_blur_px=8.0, **options),
+        rng=np.random.default_rng(1),
+    )
     blurred = renderer.render(T, angles, motion_px=motion_px).image_bgr.astype(float)
     moved = np.any(np.abs(exposure - sharp) > 1.0, axis=2)
     assert np.abs(blurred - exposure)[moved].mean() < 0.25 * np.abs(sharp - exposure)[moved].mean()

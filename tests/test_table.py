@@ -41,11 +41,21 @@ def _records(rng: np.random.Generator, n: int = 5) -> list[dict]:
         if i == 2:  # the palm lost: no pose, no tips in the camera frame
             T, tips, palm_status, source = None, np.full((5, 3), np.nan), "lost", None
         tips_px[3] = np.nan  # the lost digit's cap is not seen
-        recs.append(pose_record(
-            frame_index=10 + i, timestamp_s=0.5 + i / 30, palm_status=palm_status,
-            T_camera_palm=T, digit_statuses=statuses, confidences=[0, 0.9, 0, 0, 0.75],
-            tips_px=tips_px, tips_camera=tips, angles_rad=angles,
-            marker_error_px=0.1 * i if T is not None else math.nan, palm_source=source))
+        recs.append(
+            pose_record(
+                frame_index=10 + i,
+                timestamp_s=0.5 + i / 30,
+                palm_status=palm_status,
+                T_camera_palm=T,
+                digit_statuses=statuses,
+                confidences=[0, 0.9, 0, 0, 0.75],
+                tips_px=tips_px,
+                tips_camera=tips,
+                angles_rad=angles,
+                marker_error_px=0.1 * i if T is not None else math.nan,
+                palm_source=source,
+            )
+        )
     return recs
 
 
@@ -62,19 +72,38 @@ def _value(cell: str) -> float:
 
 
 def test_header() -> None:
-    assert COLUMNS[:12] == ("frame", "timestamp_s", "palm_status", "palm_source",
-                            "palm_marker_error_px", "palm_x_mm", "palm_y_mm", "palm_z_mm",
-                            "palm_quat_x", "palm_quat_y", "palm_quat_z", "palm_quat_w")
+    assert COLUMNS[:12] == (
+        "frame",
+        "timestamp_s",
+        "palm_status",
+        "palm_source",
+        "palm_marker_error_px",
+        "palm_x_mm",
+        "palm_y_mm",
+        "palm_z_mm",
+        "palm_quat_x",
+        "palm_quat_y",
+        "palm_quat_z",
+        "palm_quat_w",
+    )
     assert COLUMNS[12:23] == (
-        "thumb_status", "thumb_confidence", "thumb_tip_u_px", "thumb_tip_v_px",
-        "thumb_tip_x_mm", "thumb_tip_y_mm", "thumb_tip_z_mm", "thumb_cm_radial_deg",
-        "thumb_cm_palmar_deg", "thumb_mp_deg", "thumb_ip_deg")
+        "thumb_status",
+        "thumb_confidence",
+        "thumb_tip_u_px",
+        "thumb_tip_v_px",
+        "thumb_tip_x_mm",
+        "thumb_tip_y_mm",
+        "thumb_tip_z_mm",
+        "thumb_cm_radial_deg",
+        "thumb_cm_palmar_deg",
+        "thumb_mp_deg",
+        "thumb_ip_deg",
+    )
     assert "index_pip_deg" in COLUMNS and "little_mcp_abduction_deg" in COLUMNS
     assert len(COLUMNS) == 12 + 5 * 11 == len(set(COLUMNS))
 
 
-def _check_round_trip(rows: list[dict[str, str]], recs: list[dict], *,
-                      with_extras: bool) -> None:
+def _check_round_trip(rows: list[dict[str, str]], recs: list[dict], *, with_extras: bool) -> None:
     stream = stream_from_records(recs)
     assert len(rows) == len(recs)
     for i, (row, rec) in enumerate(zip(rows, recs, strict=True)):
@@ -97,29 +126,26 @@ def _check_round_trip(rows: list[dict[str, str]], recs: list[dict], *,
             np.testing.assert_allclose([float(v) for v in palm[:3]], T[:3, 3], atol=1e-4)
             q = np.array([float(v) for v in palm[3:]])
             assert q[3] >= 0
-            np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), T[:3, :3],
-                                       atol=1e-6)
+            np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), T[:3, :3], atol=1e-6)
         for d in DIGITS:
             digit = rec["digits"][d]
             assert row[f"{d}_status"] == digit["status"]
             assert float(row[f"{d}_confidence"]) == pytest.approx(digit["confidence"])
-            for cols, key in (((f"{d}_tip_u_px", f"{d}_tip_v_px"), "tip_px"),
-                              ((f"{d}_tip_x_mm", f"{d}_tip_y_mm", f"{d}_tip_z_mm"),
-                               "tip_camera_mm")):
+            for cols, key in (
+                ((f"{d}_tip_u_px", f"{d}_tip_v_px"), "tip_px"),
+                ((f"{d}_tip_x_mm", f"{d}_tip_y_mm", f"{d}_tip_z_mm"), "tip_camera_mm"),
+            ):
                 cells = [row[c] for c in cols]
                 if digit[key] is None:
                     assert cells == [""] * len(cols)
                 else:
-                    np.testing.assert_allclose([float(c) for c in cells], digit[key],
-                                               atol=1e-9)
+                    np.testing.assert_allclose([float(c) for c in cells], digit[key], atol=1e-9)
             for j in JOINT_NAMES[d]:
-                assert float(row[f"{d}_{j}_deg"]) == pytest.approx(
-                    digit["joints_deg"][j], abs=1e-9)
+                assert float(row[f"{d}_{j}_deg"]) == pytest.approx(digit["joints_deg"][j], abs=1e-9)
         assert stream.digit_status[i, 3] == "lost"
 
 
-def test_write_csv_from_records_round_trips(tmp_path: Path, rng: np.random.Generator
-                                            ) -> None:
+def test_write_csv_from_records_round_trips(tmp_path: Path, rng: np.random.Generator) -> None:
     recs = _records(rng)
     out = tmp_path / "poses.csv"
     assert write_csv(recs, out) == len(recs)
@@ -186,8 +212,9 @@ def test_export_csv_command_registered(tmp_path: Path, rng: np.random.Generator)
     _check_round_trip(_read(out)[1], recs, with_extras=True)
 
 
-def test_export_csv_cli(tmp_path: Path, rng: np.random.Generator,
-                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_export_csv_cli(
+    tmp_path: Path, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
+) -> None:
     recs = _records(rng)
     poses = _stream_file(tmp_path, recs)
     out = tmp_path / "poses.csv"

@@ -32,9 +32,15 @@ class RecordingDevice:
     in real time. It unplugs after ``unplug_after`` frames and, when ``replug`` is set,
     comes back after refusing ``refuse_opens`` opens."""
 
-    def __init__(self, images: list[np.ndarray], *, fps: float = 60.0,
-                 unplug_after: int | None = None, replug: bool = False,
-                 refuse_opens: int = 0) -> None:
+    def __init__(
+        self,
+        images: list[np.ndarray],
+        *,
+        fps: float = 60.0,
+        unplug_after: int | None = None,
+        replug: bool = False,
+        refuse_opens: int = 0,
+    ) -> None:
         self.images, self.period = images, 1.0 / fps
         self.unplug_after, self.replug, self.refuse_opens = unplug_after, replug, refuse_opens
         self.given = 0
@@ -62,8 +68,11 @@ class _Capture:
         return True
 
     def get(self, prop: int) -> float:
-        return {cv2.CAP_PROP_FRAME_WIDTH: 640.0, cv2.CAP_PROP_FRAME_HEIGHT: 480.0,
-                cv2.CAP_PROP_FPS: 1.0 / self.device.period}.get(prop, 0.0)
+        return {
+            cv2.CAP_PROP_FRAME_WIDTH: 640.0,
+            cv2.CAP_PROP_FRAME_HEIGHT: 480.0,
+            cv2.CAP_PROP_FPS: 1.0 / self.device.period,
+        }.get(prop, 0.0)
 
     def read(self) -> tuple[bool, np.ndarray | None]:
         d = self.device
@@ -88,8 +97,9 @@ class _Capture:
 
 
 def use_device(monkeypatch, device: RecordingDevice) -> None:
-    monkeypatch.setattr(webcam, "open_webcam",
-                        functools.partial(webcam.open_webcam, capture_factory=device))
+    monkeypatch.setattr(
+        webcam, "open_webcam", functools.partial(webcam.open_webcam, capture_factory=device)
+    )
 
 
 def run(args: list[str], capsys) -> tuple[int, str, str]:
@@ -99,7 +109,8 @@ def run(args: list[str], capsys) -> tuple[int, str, str]:
 
 
 def test_a_camera_unplugged_mid_run_ends_it_with_every_frame_kept(
-        images, monkeypatch, tmp_path: Path, capsys) -> None:
+    images, monkeypatch, tmp_path: Path, capsys
+) -> None:
     use_device(monkeypatch, RecordingDevice(images, unplug_after=24))
     poses = tmp_path / "poses.jsonl"
     code, out, err = run(["track", "--camera", "0", "--out", str(poses)], capsys)
@@ -118,13 +129,14 @@ def test_a_camera_unplugged_mid_run_ends_it_with_every_frame_kept(
     assert np.mean(stream.palm_status == "measured") > 0.9
 
 
-def test_reconnect_waits_for_the_camera_and_goes_on(images, monkeypatch, tmp_path: Path,
-                                                    capsys) -> None:
-    use_device(monkeypatch, RecordingDevice(images, unplug_after=8, replug=True,
-                                            refuse_opens=2))
+def test_reconnect_waits_for_the_camera_and_goes_on(
+    images, monkeypatch, tmp_path: Path, capsys
+) -> None:
+    use_device(monkeypatch, RecordingDevice(images, unplug_after=8, replug=True, refuse_opens=2))
     poses = tmp_path / "poses.jsonl"
-    code, out, err = run(["track", "--camera", "0", "--reconnect", "--frames", "12",
-                          "--out", str(poses)], capsys)
+    code, out, err = run(
+        ["track", "--camera", "0", "--reconnect", "--frames", "12", "--out", str(poses)], capsys
+    )
     assert code == 0, err
     assert "1 reconnect" in out
     stream = read_pose_stream(poses)
@@ -133,7 +145,8 @@ def test_reconnect_waits_for_the_camera_and_goes_on(images, monkeypatch, tmp_pat
 
 
 def test_no_camera_is_one_line_and_leaves_an_existing_file_alone(
-        monkeypatch, tmp_path: Path, capsys) -> None:
+    monkeypatch, tmp_path: Path, capsys
+) -> None:
     device = RecordingDevice([np.zeros((480, 640, 3), np.uint8)])
     device.plugged = False
     use_device(monkeypatch, device)
@@ -146,15 +159,17 @@ def test_no_camera_is_one_line_and_leaves_an_existing_file_alone(
 
 
 def test_a_recording_played_as_a_camera_drops_what_tracking_has_no_time_for(
-        images, tmp_path: Path, capsys) -> None:
+    images, tmp_path: Path, capsys
+) -> None:
     frames = tmp_path / "frames"
     frames.mkdir()
     for k in range(30):
         cv2.imwrite(str(frames / f"{k:04d}.png"), images[k % len(images)])
     poses = tmp_path / "poses.jsonl"
     # 1000 fps: far faster than tracking, so most frames must be dropped, never queued
-    code, out, err = run(["track", str(frames), "--realtime", "--fps", "1000", "--out",
-                          str(poses)], capsys)
+    code, out, err = run(
+        ["track", str(frames), "--realtime", "--fps", "1000", "--out", str(poses)], capsys
+    )
     assert code == 0, err
     stream = read_pose_stream(poses)
     assert "30 frames captured" in out
@@ -162,19 +177,25 @@ def test_a_recording_played_as_a_camera_drops_what_tracking_has_no_time_for(
     assert f"{30 - len(stream)} dropped" in out
 
 
-@pytest.mark.parametrize("args, message", [
-    (["track", "--camera", "cam.yaml", "--out", "x.jsonl"], "--calibration cam.yaml"),
-    (["track", "--camera", "1.5", "--out", "x.jsonl"], "not an index"),
-    (["track", "in.mp4", "--camera", "0", "--out", "x.jsonl"], "not both"),
-    (["track", "--out", "x.jsonl"], "--camera N"),
-    (["track", "missing.mp4", "--out", "x.jsonl"], "no such video file"),
-    (["track", "missing.mp4"], "nothing to write"),
-    (["track", "missing.mp4", "--mjpg", "--out", "x.jsonl"], "live camera"),
-    (["calibrate", "colors", "a.mp4", "--glove", "g.toml", "--camera", "cam.yaml"],
-     "--calibration cam.yaml"),
-])
-def test_bad_track_arguments_get_one_line(args, message, tmp_path: Path, monkeypatch,
-                                          capsys) -> None:
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["track", "--camera", "cam.yaml", "--out", "x.jsonl"], "--calibration cam.yaml"),
+        (["track", "--camera", "1.5", "--out", "x.jsonl"], "not an index"),
+        (["track", "in.mp4", "--camera", "0", "--out", "x.jsonl"], "not both"),
+        (["track", "--out", "x.jsonl"], "--camera N"),
+        (["track", "missing.mp4", "--out", "x.jsonl"], "no such video file"),
+        (["track", "missing.mp4"], "nothing to write"),
+        (["track", "missing.mp4", "--mjpg", "--out", "x.jsonl"], "live camera"),
+        (
+            ["calibrate", "colors", "a.mp4", "--glove", "g.toml", "--camera", "cam.yaml"],
+            "--calibration cam.yaml",
+        ),
+    ],
+)
+def test_bad_track_arguments_get_one_line(
+    args, message, tmp_path: Path, monkeypatch, capsys
+) -> None:
     monkeypatch.chdir(tmp_path)
     if "missing.mp4" not in args and "in.mp4" in args:
         (tmp_path / "in.mp4").write_bytes(b"")

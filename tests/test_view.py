@@ -30,9 +30,16 @@ from imageglove.view.server import _frame_intervals
 
 TIMEOUT_S = 20.0
 CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 STATUSES = ["fixed", "tracked", "predicted", "lost", "tracked"]
 
 
@@ -46,9 +53,14 @@ def camera() -> CameraModel:
     return default_camera()
 
 
-def _record(i: int = 0, *, index_pip_deg: float | None = None, angles_deg: np.ndarray | None = None,
-            statuses: list[str] | None = None, timestamp_s: float | None = None
-            ) -> dict[str, Any]:
+def _record(
+    i: int = 0,
+    *,
+    index_pip_deg: float | None = None,
+    angles_deg: np.ndarray | None = None,
+    statuses: list[str] | None = None,
+    timestamp_s: float | None = None,
+) -> dict[str, Any]:
     angles = np.zeros((5, 4)) if angles_deg is None else np.array(angles_deg, dtype=float)
     if index_pip_deg is not None:
         angles[1, 2] = index_pip_deg
@@ -56,10 +68,16 @@ def _record(i: int = 0, *, index_pip_deg: float | None = None, angles_deg: np.nd
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # palm toward the camera, fingers up the image
     T[2, 3] = 450.0
     return pose_record(
-        frame_index=i, timestamp_s=i / 30 if timestamp_s is None else timestamp_s,
-        palm_status="measured", T_camera_palm=T, digit_statuses=statuses or STATUSES,
-        confidences=[0.0, 0.9, 0.0, 0.0, 0.75], tips_px=np.full((5, 2), 100.0),
-        tips_camera=np.zeros((5, 3)), angles_rad=np.radians(angles))
+        frame_index=i,
+        timestamp_s=i / 30 if timestamp_s is None else timestamp_s,
+        palm_status="measured",
+        T_camera_palm=T,
+        digit_statuses=statuses or STATUSES,
+        confidences=[0.0, 0.9, 0.0, 0.0, 0.75],
+        tips_px=np.full((5, 2), 100.0),
+        tips_camera=np.zeros((5, 3)),
+        angles_rad=np.radians(angles),
+    )
 
 
 def _wait_for(cond: Callable[[], bool], what: str) -> None:
@@ -75,8 +93,9 @@ def _wait_for(cond: Callable[[], bool], what: str) -> None:
 
 def test_frame_event_carries_the_hand_models_joints(glove: GloveProfile, rng) -> None:
     angles_deg = rng.uniform(0, 60, (5, 4))
-    event = frame_event(_record(3, angles_deg=angles_deg), glove, seq=7, fps=29.5,
-                        latency_ms=4.25, image=True)
+    event = frame_event(
+        _record(3, angles_deg=angles_deg), glove, seq=7, fps=29.5, latency_ms=4.25, image=True
+    )
     assert event["seq"] == 7 and event["frame"] == 3 and event["image"] is True
     assert event["fps"] == 29.5 and event["latency_ms"] == 4.25 and event["replay"] is None
     assert [d["name"] for d in event["digits"]] == list(DIGITS)
@@ -85,10 +104,12 @@ def test_frame_event_carries_the_hand_models_joints(glove: GloveProfile, rng) ->
     expected = glove.hand.joint_points_palm(np.radians(np.round(angles_deg, 3)))
     got = np.array([d["joints_palm_mm"] for d in event["digits"]])
     np.testing.assert_allclose(got, expected, atol=0.01)
-    assert event["digits"][2]["radius_mm"] == pytest.approx(glove.hand.digits[2].radius_mm,
-                                                            abs=1e-3)
-    np.testing.assert_allclose(list(event["digits"][4]["joints_deg"].values()),
-                               np.round(angles_deg[4], 3), atol=1e-6)
+    assert event["digits"][2]["radius_mm"] == pytest.approx(
+        glove.hand.digits[2].radius_mm, abs=1e-3
+    )
+    np.testing.assert_allclose(
+        list(event["digits"][4]["joints_deg"].values()), np.round(angles_deg[4], 3), atol=1e-6
+    )
     np.testing.assert_allclose(event["wrist_palm_mm"], glove.wrist_palm_mm, atol=1e-3)
     np.testing.assert_allclose(event["palm"]["T_camera_palm"][2][3], 450.0)
     json.dumps(event, allow_nan=False)  # valid JSON for the browser
@@ -111,11 +132,10 @@ def _sse_messages(resp: http.client.HTTPResponse) -> Iterator[dict[str, Any]]:
     for raw in iter(resp.readline, b""):
         line = raw.decode().rstrip("\n")
         if line.startswith("data: "):
-            yield json.loads(line[len("data: "):])
+            yield json.loads(line[len("data: ") :])
 
 
-def test_events_stream_one_json_message_per_frame(glove: GloveProfile,
-                                                  camera: CameraModel) -> None:
+def test_events_stream_one_json_message_per_frame(glove: GloveProfile, camera: CameraModel) -> None:
     with LiveView(glove=glove, camera=camera) as view:
         assert view.url == f"http://127.0.0.1:{view.port}/"
         view.send(LiveOutput(_record(0, index_pip_deg=10.0), arrival_s=time.perf_counter()))
@@ -140,14 +160,15 @@ def test_events_stream_one_json_message_per_frame(glove: GloveProfile,
     assert view.stats.sent == 2 and len(view.stats.latency_ms) == 2
 
 
-def test_page_config_and_static_files_are_served(glove: GloveProfile,
-                                                 camera: CameraModel) -> None:
+def test_page_config_and_static_files_are_served(glove: GloveProfile, camera: CameraModel) -> None:
     with LiveView(glove=glove, camera=camera, title="test view") as view:
         conn = http.client.HTTPConnection("127.0.0.1", view.port, timeout=TIMEOUT_S)
         try:
-            for path, ctype, needle in [("/", "text/html", b"<canvas id=\"hand\""),
-                                        ("/view.js", "text/javascript", b"jointScreen"),
-                                        ("/view.css", "text/css", b"--tracked")]:
+            for path, ctype, needle in [
+                ("/", "text/html", b'<canvas id="hand"'),
+                ("/view.js", "text/javascript", b"jointScreen"),
+                ("/view.css", "text/css", b"--tracked"),
+            ]:
                 conn.request("GET", path)
                 resp = conn.getresponse()
                 body = resp.read()
@@ -164,20 +185,24 @@ def test_page_config_and_static_files_are_served(glove: GloveProfile,
             conn.request("GET", "/events", headers={"Host": f"evil.example:{view.port}"})
             assert conn.getresponse().status == 403
             conn.close()
-            conn.request("POST", "/control", body=b'{"action": "pause"}',
-                         headers={"Content-Type": "application/json"})
+            conn.request(
+                "POST",
+                "/control",
+                body=b'{"action": "pause"}',
+                headers={"Content-Type": "application/json"},
+            )
             assert conn.getresponse().status == 409  # a live view has nothing to pause
         finally:
             conn.close()
     assert config["title"] == "test view" and config["handedness"] == "right"
     assert [d["name"] for d in config["digits"]] == list(DIGITS)
     assert config["camera"]["width"] == camera.width
-    assert config["digits"][1]["cap_rgb"] == "#{:02x}{:02x}{:02x}".format(
-        *glove.cap_colors_rgb[1])
+    assert config["digits"][1]["cap_rgb"] == "#{:02x}{:02x}{:02x}".format(*glove.cap_colors_rgb[1])
 
 
-def test_a_browser_that_never_reads_does_not_stall_send(glove: GloveProfile,
-                                                        camera: CameraModel) -> None:
+def test_a_browser_that_never_reads_does_not_stall_send(
+    glove: GloveProfile, camera: CameraModel
+) -> None:
     frames = 3000  # some 5 MB of events: far more than the sockets' buffers hold
     view = LiveView(glove=glove, camera=camera)
     stuck = socket.socket()
@@ -190,6 +215,7 @@ def test_a_browser_that_never_reads_does_not_stall_send(glove: GloveProfile,
     resp = reader.getresponse()
     received: list[int] = []
     try:
+
         def read() -> None:
             for msg in _sse_messages(resp):
                 received.append(msg["frame"])
@@ -226,14 +252,16 @@ def test_a_browser_that_never_reads_does_not_stall_send(glove: GloveProfile,
         stuck.close()
 
 
-def test_a_port_in_use_is_one_line_input_error(glove: GloveProfile,
-                                               camera: CameraModel) -> None:
+def test_a_port_in_use_is_one_line_input_error(glove: GloveProfile, camera: CameraModel) -> None:
     with socket.socket() as busy:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        with pytest.raises(InputError, match=rf"^port {port} is in use; pick another with "
-                                             r"--view PORT$"):
+        with pytest.raises(
+            InputError,
+            match=rf"^port {port} is in use; pick another with "
+            r"--view PORT$",
+        ):
             LiveView(glove=glove, camera=camera, port=port)
 
 
@@ -286,7 +314,7 @@ def test_replay_loops_and_pauses_and_seeks(tmp_path: Path) -> None:
         assert sink.frames[-1] == 3 and player.state()["position"] == 3
         player.play()
         _wait_for(lambda: len(sink.frames) > n + 3, "playing again")
-        assert sink.frames[n:n + 3] == [3, 4, 0]
+        assert sink.frames[n : n + 3] == [3, 4, 0]
     assert player.wait(0)  # closed: its thread has ended
 
 
@@ -316,11 +344,14 @@ def test_load_records_says_which_line_is_bad(tmp_path: Path) -> None:
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     if not CHROMIUM.is_file():
-        pytest.skip("the page tests need Chromium at /usr/bin/chromium (Debian: apt install "
-                    "chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api",
-                                   reason="the page tests need Playwright (pip install "
-                                          "playwright); no browser download is needed")
+        pytest.skip(
+            "the page tests need Chromium at /usr/bin/chromium (Debian: apt install chromium)"
+        )
+    sync_api = pytest.importorskip(
+        "playwright.sync_api",
+        reason="the page tests need Playwright (pip install "
+        "playwright); no browser download is needed",
+    )
     with sync_api.sync_playwright() as pw:
         b = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
         try:
@@ -363,13 +394,18 @@ class _Page:
 
     def pixel(self, xy: np.ndarray) -> np.ndarray:
         x, y = (int(round(v)) for v in xy)
-        return np.array(self.page.evaluate(
-            f"Array.from(document.getElementById('hand').getContext('2d')"
-            f".getImageData({x}, {y}, 1, 1).data.slice(0, 3))"), dtype=float)
+        return np.array(
+            self.page.evaluate(
+                f"Array.from(document.getElementById('hand').getContext('2d')"
+                f".getImageData({x}, {y}, 1, 1).data.slice(0, 3))"
+            ),
+            dtype=float,
+        )
 
     def drawn_fraction(self) -> float:
         """Share of the 3D canvas's pixels that are not the background."""
-        return float(self.page.evaluate("""() => {
+        return float(
+            self.page.evaluate("""() => {
             const c = document.getElementById('hand');
             const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
             const bg = [d[0], d[1], d[2]];  // the top-left corner is background
@@ -379,11 +415,13 @@ class _Page:
                     + Math.abs(d[i + 2] - bg[2]) > 30) n++;
             }
             return n / (d.length / 4);
-        }"""))
+        }""")
+        )
 
 
-def test_the_page_shows_a_hand_and_its_statuses(page: Any, view: LiveView,
-                                               glove: GloveProfile) -> None:
+def test_the_page_shows_a_hand_and_its_statuses(
+    page: Any, view: LiveView, glove: GloveProfile
+) -> None:
     ui = _Page(page, view)
     assert ui.drawn_fraction() < 0.01  # nothing drawn before the first frame
     ui.show(_record(0))
@@ -396,8 +434,10 @@ def test_the_page_shows_a_hand_and_its_statuses(page: Any, view: LiveView,
     r, g, b = ui.pixel(ui.joint("index", 3))
     assert r > g + 40 and r > b + 40
     rows = page.eval_on_selector_all(
-        "#digits tbody tr", "rows => rows.map(r => [r.dataset.digit, r.dataset.status, "
-        "r.querySelector('.status').textContent])")
+        "#digits tbody tr",
+        "rows => rows.map(r => [r.dataset.digit, r.dataset.status, "
+        "r.querySelector('.status').textContent])",
+    )
     assert rows == [[d, s, s] for d, s in zip(DIGITS, STATUSES, strict=True)]
     assert page.get_attribute("body", "data-frames") == "1"
     assert page.get_attribute("body", "data-connection") == "live"
@@ -458,8 +498,9 @@ def test_the_camera_image_loads_as_mjpeg(page: Any, view: LiveView) -> None:
     assert view.video_stats.sent >= 2
 
 
-def test_a_replay_drives_the_same_page(page: Any, glove: GloveProfile, camera: CameraModel,
-                                       tmp_path: Path) -> None:
+def test_a_replay_drives_the_same_page(
+    page: Any, glove: GloveProfile, camera: CameraModel, tmp_path: Path
+) -> None:
     records = [_record(i, index_pip_deg=8.0 * i) for i in range(12)]
     path = _write(tmp_path / "poses.jsonl", records)
     view, player = open_replay(path, glove=glove, camera=camera)
@@ -479,4 +520,3 @@ def test_a_replay_drives_the_same_page(page: Any, glove: GloveProfile, camera: C
     finally:
         player.close()
         view.close()
-

@@ -87,16 +87,26 @@ def wait_for(got: list, lock: threading.Lock, n: int) -> list[tuple[str, tuple]]
     raise AssertionError(f"received {len(got)} of {n} messages")
 
 
-def record_for(angles_deg: np.ndarray, *, frame: int = 0, palm_lost: bool = False,
-               statuses: tuple[str, ...] = ("tracked",) * 5) -> dict:
+def record_for(
+    angles_deg: np.ndarray,
+    *,
+    frame: int = 0,
+    palm_lost: bool = False,
+    statuses: tuple[str, ...] = ("tracked",) * 5,
+) -> dict:
     T = np.eye(4)
     T[2, 3] = 450.0
     return pose_record(
-        frame_index=frame, timestamp_s=frame / 30.0,
+        frame_index=frame,
+        timestamp_s=frame / 30.0,
         palm_status="lost" if palm_lost else "measured",
-        T_camera_palm=None if palm_lost else T, digit_statuses=statuses,
-        confidences=[1.0] * 5, tips_px=np.zeros((5, 2)), tips_camera=np.zeros((5, 3)),
-        angles_rad=np.radians(angles_deg))
+        T_camera_palm=None if palm_lost else T,
+        digit_statuses=statuses,
+        confidences=[1.0] * 5,
+        tips_px=np.zeros((5, 2)),
+        tips_camera=np.zeros((5, 3)),
+        angles_rad=np.radians(angles_deg),
+    )
 
 
 def send_and_receive(glove: GloveProfile, records: list[dict]) -> list[dict[str, tuple]]:
@@ -111,10 +121,11 @@ def send_and_receive(glove: GloveProfile, records: list[dict]) -> list[dict[str,
             sink.close()
     frames = []
     for k in range(len(records)):
-        chunk = msgs[17 * k: 17 * (k + 1)]
+        chunk = msgs[17 * k : 17 * (k + 1)]
         assert chunk[0][0] == "/VMC/Ext/T" and chunk[-1] == ("/VMC/Ext/OK", (1,))
-        frames.append({args[0]: args[1:] for address, args in chunk[1:-1]
-                       if address == "/VMC/Ext/Bone/Pos"})
+        frames.append(
+            {args[0]: args[1:] for address, args in chunk[1:-1] if address == "/VMC/Ext/Bone/Pos"}
+        )
     return frames
 
 
@@ -189,16 +200,20 @@ POSES = {
 
 def test_bone_names_are_unity_humanbodybones() -> None:
     right = bone_names("right")
-    assert right == tuple(f"Right{d}{s}" for d in ("Thumb", "Index", "Middle", "Ring", "Little")
-                          for s in ("Proximal", "Intermediate", "Distal"))
+    assert right == tuple(
+        f"Right{d}{s}"
+        for d in ("Thumb", "Index", "Middle", "Ring", "Little")
+        for s in ("Proximal", "Intermediate", "Distal")
+    )
     assert right[0] == "RightThumbProximal" and right[-1] == "RightLittleDistal"
     assert bone_names("left") == tuple(n.replace("Right", "Left", 1) for n in right)
     assert VMC_PORT == 39539
 
 
 @pytest.mark.parametrize("handedness", ["right", "left"])
-def test_one_bundle_per_frame_ending_with_ok(handedness: Handedness, rng: np.random.Generator
-                                             ) -> None:
+def test_one_bundle_per_frame_ending_with_ok(
+    handedness: Handedness, rng: np.random.Generator
+) -> None:
     glove = default_glove(handedness)
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
@@ -222,8 +237,9 @@ def test_one_bundle_per_frame_ending_with_ok(handedness: Handedness, rng: np.ran
         bundle = OscBundle(d)
         assert bundle.timestamp == osc_types.IMMEDIATELY
         msgs = list(bundle)
-        assert [m.address for m in msgs] == (["/VMC/Ext/T"] + ["/VMC/Ext/Bone/Pos"] * 15
-                                             + ["/VMC/Ext/OK"])
+        assert [m.address for m in msgs] == (
+            ["/VMC/Ext/T"] + ["/VMC/Ext/Bone/Pos"] * 15 + ["/VMC/Ext/OK"]
+        )
         tags = []
         for m in msgs:
             _, i = osc_types.get_string(m.dgram, 0)
@@ -240,15 +256,17 @@ def test_one_bundle_per_frame_ending_with_ok(handedness: Handedness, rng: np.ran
 
 
 @pytest.mark.parametrize("handedness", ["right", "left"])
-def test_avatar_fingers_follow_our_forward_kinematics(handedness: Handedness,
-                                                      rng: np.random.Generator) -> None:
+def test_avatar_fingers_follow_our_forward_kinematics(
+    handedness: Handedness, rng: np.random.Generator
+) -> None:
     glove = default_glove(handedness)
     lim = np.degrees(glove.hand.limits_rad())
     poses = dict(POSES)
     for k in range(3):
         poses[f"random{k}"] = rng.uniform(lim[..., 0], lim[..., 1])
-    received = send_and_receive(glove, [record_for(a, frame=k)
-                                        for k, a in enumerate(poses.values())])
+    received = send_and_receive(
+        glove, [record_for(a, frame=k) for k, a in enumerate(poses.values())]
+    )
     for (label, angles), bones in zip(poses.items(), received, strict=True):
         got = avatar_chain(glove, bones)
         want = expected_chain(glove, np.round(angles, 3))  # the record keeps 0.001°
@@ -263,8 +281,7 @@ def test_avatar_fingers_follow_our_forward_kinematics(handedness: Handedness,
 def test_flexion_curls_palmward_and_abduction_goes_thumbward(handedness: Handedness) -> None:
     glove = default_glove(handedness)
     labels = ["open", "half", "fist", "spread", "together", "thumb palmar", "thumb bent"]
-    frames = send_and_receive(glove, [record_for(POSES[k], frame=i)
-                                      for i, k in enumerate(labels)])
+    frames = send_and_receive(glove, [record_for(POSES[k], frame=i) for i, k in enumerate(labels)])
     chains = {k: avatar_chain(glove, f) for k, f in zip(labels, frames, strict=True)}
     side = 1.0 if handedness == "right" else -1.0
     for name in DIGITS[1:]:
@@ -293,8 +310,11 @@ def test_avatar_nails_face_the_backs_of_our_digits(handedness: Handedness) -> No
     # dorsal side, opposite to where flexion bends it) faces. For flexion sums below 90°
     # that back is the base's −z made perpendicular to the link, in the digit's plane.
     glove = default_glove(handedness)
-    poses = [pose(), pose(thumb=(20, 20, 20, 20), finger=(10, 20, 20, 20)),
-             pose(thumb=(40, 30, 10, 10), finger=(-15, 30, 30, 20))]
+    poses = [
+        pose(),
+        pose(thumb=(20, 20, 20, 20), finger=(10, 20, 20, 20)),
+        pose(thumb=(40, 30, 10, 10), finger=(-15, 30, 30, 20)),
+    ]
     frames = send_and_receive(glove, [record_for(a, frame=k) for k, a in enumerate(poses)])
     U = UNITY_FROM_PALM[handedness]
     for angles, bones in zip(poses, frames, strict=True):
@@ -328,8 +348,12 @@ def test_lost_digits_and_lost_palm_still_send_every_bone() -> None:
     glove = default_glove()
     a1 = POSES["half"]
     r1 = record_for(a1, frame=0)
-    r2 = record_for(POSES["fist"], frame=1, palm_lost=True,
-                    statuses=("lost", "predicted", "lost", "tracked", "fixed"))
+    r2 = record_for(
+        POSES["fist"],
+        frame=1,
+        palm_lost=True,
+        statuses=("lost", "predicted", "lost", "tracked", "fixed"),
+    )
     r3 = record_for(POSES["fist"], frame=2)
     r3["digits"]["ring"]["joints_deg"]["pip"] = float("nan")  # not finite: keep the last
     r3["digits"]["little"]["joints_deg"]["dip"] = None
@@ -358,8 +382,12 @@ def test_tracked_sequence_drives_the_avatar() -> None:
     seq = render_sequence("fist", default_camera(), glove, frames=4, seed=0)
     frames = send_and_receive(glove, list(seq.truth))
     for rec, bones in zip(seq.truth, frames, strict=True):
-        angles = np.array([[rec["digits"][n]["joints_deg"][j] for j in rec["digits"][n]
-                            ["joints_deg"]] for n in DIGITS])
+        angles = np.array(
+            [
+                [rec["digits"][n]["joints_deg"][j] for j in rec["digits"][n]["joints_deg"]]
+                for n in DIGITS
+            ]
+        )
         got, want = avatar_chain(glove, bones), expected_chain(glove, angles)
         for name in DIGITS:
             assert angle_deg(got[name + "/dirs"], want[name + "/dirs"]).max() < 0.05

@@ -33,9 +33,15 @@ class FakeDevice:
     ``unplug_after`` frames.
     """
 
-    def __init__(self, *, size: tuple[int, int] = (640, 480), fps: float = 30.0,
-                 mjpg_capable: bool = False, unplug_after: int | None = None,
-                 frame_period_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        *,
+        size: tuple[int, int] = (640, 480),
+        fps: float = 30.0,
+        mjpg_capable: bool = False,
+        unplug_after: int | None = None,
+        frame_period_s: float = 0.0,
+    ) -> None:
         self.size = size
         self.fps = fps
         self.mjpg_capable = mjpg_capable
@@ -79,9 +85,12 @@ class FakeCapture:
 
     def get(self, prop: int) -> float:
         w, h = self.device.size
-        return {cv2.CAP_PROP_FRAME_WIDTH: float(w), cv2.CAP_PROP_FRAME_HEIGHT: float(h),
-                cv2.CAP_PROP_FPS: self.device.fps, cv2.CAP_PROP_FOURCC: self.fourcc
-                }.get(prop, 0.0)
+        return {
+            cv2.CAP_PROP_FRAME_WIDTH: float(w),
+            cv2.CAP_PROP_FRAME_HEIGHT: float(h),
+            cv2.CAP_PROP_FPS: self.device.fps,
+            cv2.CAP_PROP_FOURCC: self.fourcc,
+        }.get(prop, 0.0)
 
     def read(self) -> tuple[bool, np.ndarray | None]:
         d = self.device
@@ -113,8 +122,9 @@ def test_granted_format_is_read_back_and_described() -> None:
     request = WebcamRequest(0, width=1280, height=720, fps=60, mjpg=True)
     with open_webcam(request, capture_factory=device) as cam:
         assert cam.granted == GrantedFormat(640, 480, 30.0, "YUYV", "FAKE")
-        assert cam.describe() == ("camera 0 (FAKE): asked 1280x720 @ 60 fps MJPG, "
-                                  "got 640x480 @ 30 fps YUYV")
+        assert cam.describe() == (
+            "camera 0 (FAKE): asked 1280x720 @ 60 fps MJPG, got 640x480 @ 30 fps YUYV"
+        )
 
 
 def test_mjpg_is_granted_when_the_camera_offers_it() -> None:
@@ -122,14 +132,17 @@ def test_mjpg_is_granted_when_the_camera_offers_it() -> None:
     with open_webcam(WebcamRequest("/dev/video2", mjpg=True), capture_factory=device) as cam:
         assert cam.granted.fourcc == "MJPG"
         assert cam.granted.fps is None  # a driver reporting 0 fps reports none
-        assert cam.describe() == ("camera /dev/video2 (FAKE): asked default size @ default "
-                                  "fps MJPG, got 320x240 @ unreported fps MJPG")
+        assert cam.describe() == (
+            "camera /dev/video2 (FAKE): asked default size @ default "
+            "fps MJPG, got 320x240 @ unreported fps MJPG"
+        )
 
 
 def test_mjpg_is_requested_before_size_and_rate() -> None:
     device = FakeDevice()
-    open_webcam(WebcamRequest(0, width=1280, height=720, fps=60, mjpg=True),
-                capture_factory=device).close()
+    open_webcam(
+        WebcamRequest(0, width=1280, height=720, fps=60, mjpg=True), capture_factory=device
+    ).close()
     props = [p for p, _ in device.sets]
     assert props[0] == cv2.CAP_PROP_FOURCC and device.sets[0][1] == MJPG
     assert props.index(cv2.CAP_PROP_FOURCC) < props.index(cv2.CAP_PROP_FRAME_WIDTH)
@@ -210,11 +223,17 @@ def test_reopen_after_an_unplug() -> None:
         assert cam.granted.width == 64
 
 
-@pytest.mark.parametrize(("text", "device"), [
-    ("0", 0), (" 2 ", 2), ("10", 10), ("/dev/video0", "/dev/video0"),
-    ("/dev/v4l/by-id/usb-cam-video-index0", "/dev/v4l/by-id/usb-cam-video-index0"),
-    ("rtsp://192.168.1.5/stream", "rtsp://192.168.1.5/stream"),
-])
+@pytest.mark.parametrize(
+    ("text", "device"),
+    [
+        ("0", 0),
+        (" 2 ", 2),
+        ("10", 10),
+        ("/dev/video0", "/dev/video0"),
+        ("/dev/v4l/by-id/usb-cam-video-index0", "/dev/v4l/by-id/usb-cam-video-index0"),
+        ("rtsp://192.168.1.5/stream", "rtsp://192.168.1.5/stream"),
+    ],
+)
 def test_parse_device(text: str, device: int | str) -> None:
     assert parse_device(text) == device
 
@@ -225,11 +244,17 @@ def test_parse_device_refuses_nonsense(text: str) -> None:
         parse_device(text)
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"device": -1}, {"device": ""}, {"device": 0, "width": 640},
-    {"device": 0, "width": 0, "height": 480}, {"device": 0, "fps": 0.0},
-    {"device": 0, "buffer_size": 0},
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"device": -1},
+        {"device": ""},
+        {"device": 0, "width": 640},
+        {"device": 0, "width": 0, "height": 480},
+        {"device": 0, "fps": 0.0},
+        {"device": 0, "buffer_size": 0},
+    ],
+)
 def test_request_refuses_impossible_values(kwargs: dict) -> None:
     with pytest.raises(InputError):
         WebcamRequest(**kwargs)
@@ -246,8 +271,9 @@ def test_device_paths_and_links_open_by_v4l2_index(tmp_path: Path) -> None:
     assert device.opened_with == [(3, cv2.CAP_V4L2), (5, cv2.CAP_V4L2), (1, cv2.CAP_ANY)]
 
 
-@pytest.mark.parametrize(("value", "text"), [(MJPG, "MJPG"), (YUYV, "YUYV"), (0.0, ""),
-                                             (float("nan"), "")])
+@pytest.mark.parametrize(
+    ("value", "text"), [(MJPG, "MJPG"), (YUYV, "YUYV"), (0.0, ""), (float("nan"), "")]
+)
 def test_decode_fourcc(value: float, text: str) -> None:
     assert decode_fourcc(value) == text
 
@@ -255,8 +281,12 @@ def test_decode_fourcc(value: float, text: str) -> None:
 def test_grabber_reconnects_an_unplugged_webcam() -> None:
     device = FakeDevice(size=(16, 12), unplug_after=5, frame_period_s=0.002)
     cam = open_webcam(WebcamRequest(0), capture_factory=device)
-    with cam, LatestFrameGrabber(cam, reconnect=True, stall_timeout_s=0.1,
-                                 reconnect_timeout_s=10.0) as grabber:
+    with (
+        cam,
+        LatestFrameGrabber(
+            cam, reconnect=True, stall_timeout_s=0.1, reconnect_timeout_s=10.0
+        ) as grabber,
+    ):
         first = grabber.next(timeout=5.0)
         assert first is not None
         device.refuse_opens = 2  # it stays away for two attempts, then comes back

@@ -28,10 +28,16 @@ def _record(i: int, *, pip_deg: float = 30.0) -> dict[str, Any]:
     T = np.eye(4)
     T[2, 3] = 450.0
     return pose_record(
-        frame_index=i, timestamp_s=i / 30, palm_status="measured", T_camera_palm=T,
+        frame_index=i,
+        timestamp_s=i / 30,
+        palm_status="measured",
+        T_camera_palm=T,
         digit_statuses=["fixed", "tracked", "tracked", "predicted", "lost"],
-        confidences=[0, 0.9, 0.8, 0, 0], tips_px=np.full((5, 2), 100.0),
-        tips_camera=np.zeros((5, 3)), angles_rad=angles)
+        confidences=[0, 0.9, 0.8, 0, 0],
+        tips_px=np.full((5, 2), 100.0),
+        tips_camera=np.zeros((5, 3)),
+        angles_rad=angles,
+    )
 
 
 def _wait_for(cond: Callable[[], bool], what: str) -> None:
@@ -53,8 +59,13 @@ def test_a_client_receives_pose_stream_objects() -> None:
         stream = stream_from_records(received)
         assert stream.frames.tolist() == [0, 1, 2, 3, 4]
         np.testing.assert_allclose(np.degrees(stream.angles_rad[:, 1, 2]), [0, 10, 20, 30, 40])
-        assert stream.digit_status[0].tolist() == ["fixed", "tracked", "tracked",
-                                                   "predicted", "lost"]
+        assert stream.digit_status[0].tolist() == [
+            "fixed",
+            "tracked",
+            "tracked",
+            "predicted",
+            "lost",
+        ]
         assert received[2] == _record(2, pip_deg=20.0)  # exactly the record, nothing added
     assert sink.stats.sent == 5 and sink.stats.dropped == 0
     assert len(sink.stats.latency_ms) == 5 and all(x >= 0 for x in sink.stats.latency_ms)
@@ -114,8 +125,10 @@ def test_a_client_that_never_reads_does_not_stall_send() -> None:
             assert not reading.is_alive(), "the reading client never got the last frame"
             assert last[-1] == frames - 1
             # the stuck client got a few frames into its socket buffers; the rest were dropped
-            _wait_for(lambda: sink.stats.dropped > frames // 2,
-                      "the stuck client's frames to be counted as dropped")
+            _wait_for(
+                lambda: sink.stats.dropped > frames // 2,
+                "the stuck client's frames to be counted as dropped",
+            )
         # close() must not wait for the stuck client's keepalive to time out (20 s)
         closing = threading.Thread(target=sink.close)
         closing.start()
@@ -129,8 +142,11 @@ def test_a_port_in_use_is_one_line_input_error() -> None:
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        with pytest.raises(InputError, match=rf"^port {port} is in use; pick another with "
-                                             r"--ws PORT$"):
+        with pytest.raises(
+            InputError,
+            match=rf"^port {port} is in use; pick another with "
+            r"--ws PORT$",
+        ):
             WebSocketSink(port)
 
 

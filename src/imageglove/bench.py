@@ -37,15 +37,22 @@ MOCAP_PREFIX = "mocap:"
 def truth_record(frame_index: int, timestamp_s: float, truth: FrameTruth) -> dict[str, Any]:
     """The ground truth of one rendered frame in the pose-stream format (docs/formats.md)."""
     return pose_record(
-        frame_index=frame_index, timestamp_s=timestamp_s, palm_status="measured",
-        T_camera_palm=truth.T_camera_palm, digit_statuses=["tracked"] * 5,
-        confidences=[1.0] * 5, tips_px=truth.tips_px, tips_camera=truth.tips_camera,
+        frame_index=frame_index,
+        timestamp_s=timestamp_s,
+        palm_status="measured",
+        T_camera_palm=truth.T_camera_palm,
+        digit_statuses=["tracked"] * 5,
+        confidences=[1.0] * 5,
+        tips_px=truth.tips_px,
+        tips_camera=truth.tips_camera,
         angles_rad=truth.angles_rad,
         truth={
-            "cap_visible_fraction": dict(zip(
-                DIGITS, (round(float(v), 4) for v in truth.cap_visible_fraction), strict=True)),
+            "cap_visible_fraction": dict(
+                zip(DIGITS, (round(float(v), 4) for v in truth.cap_visible_fraction), strict=True)
+            ),
             "marker_visible_fraction": round(float(truth.marker_visible_fraction), 4),
-        })
+        },
+    )
 
 
 @dataclass(frozen=True)
@@ -64,9 +71,10 @@ def image_motion_px(motion: Motion, camera: CameraModel, glove: GloveProfile) ->
     direction motion blur smears it along."""
     tips_palm = np.stack([glove.hand.tips_palm(a) for a in motion.angles_rad])  # (N, 5, 3)
     T = motion.T_camera_palm
-    points = np.concatenate([T[:, None, :3, 3],
-                             np.einsum("nij,nkj->nki", T[:, :3, :3], tips_palm)
-                             + T[:, None, :3, 3]], axis=1)  # (N, 6, 3)
+    points = np.concatenate(
+        [T[:, None, :3, 3], np.einsum("nij,nkj->nki", T[:, :3, :3], tips_palm) + T[:, None, :3, 3]],
+        axis=1,
+    )  # (N, 6, 3)
     n, k = points.shape[:2]
     uv = camera.project(np.ascontiguousarray(points.reshape(-1, 3))).reshape(n, k, 2)
     if n == 1:
@@ -74,10 +82,17 @@ def image_motion_px(motion: Motion, camera: CameraModel, glove: GloveProfile) ->
     return np.asarray(np.gradient(uv, axis=0)).mean(axis=1)  # one axis: one array
 
 
-def render_motion(motion: Motion, camera: CameraModel, glove: GloveProfile, *,
-                  rng: np.random.Generator, scene: SceneOptions | None = None,
-                  first_index: int = 0, name: str | None = None,
-                  on_frame: Callable[[], None] | None = None) -> RenderedSequence:
+def render_motion(
+    motion: Motion,
+    camera: CameraModel,
+    glove: GloveProfile,
+    *,
+    rng: np.random.Generator,
+    scene: SceneOptions | None = None,
+    first_index: int = 0,
+    name: str | None = None,
+    on_frame: Callable[[], None] | None = None,
+) -> RenderedSequence:
     """Render a motion with its truth; ``rng`` draws the background and the sensor noise;
     frame numbers start at ``first_index``."""
     scene = scene or SceneOptions()
@@ -85,8 +100,11 @@ def render_motion(motion: Motion, camera: CameraModel, glove: GloveProfile, *,
     blur_px = image_motion_px(motion, camera, glove) if scene.motion_blur_px > 0 else None
     images, truth = [], []
     for k in range(len(motion)):
-        r = renderer.render(motion.T_camera_palm[k], motion.angles_rad[k],
-                            motion_px=None if blur_px is None else blur_px[k])
+        r = renderer.render(
+            motion.T_camera_palm[k],
+            motion.angles_rad[k],
+            motion_px=None if blur_px is None else blur_px[k],
+        )
         images.append(r.image_bgr)
         truth.append(truth_record(first_index + k, float(motion.timestamps_s[k]), r.truth))
         if on_frame is not None:
@@ -95,26 +113,56 @@ def render_motion(motion: Motion, camera: CameraModel, glove: GloveProfile, *,
     return RenderedSequence(label, tuple(images), motion.timestamps_s, tuple(truth))
 
 
-def render_sequence(name: str, camera: CameraModel, glove: GloveProfile, *, frames: int,
-                    seed: int, distance_mm: float = 450.0,
-                    scene: SceneOptions | None = None, fps: float = FPS,
-                    first_index: int = 0, tilt_deg: float | None = None,
-                    distance_range_ratio: tuple[float, float] | None = None,
-                    on_frame: Callable[[], None] | None = None) -> RenderedSequence:
+def render_sequence(
+    name: str,
+    camera: CameraModel,
+    glove: GloveProfile,
+    *,
+    frames: int,
+    seed: int,
+    distance_mm: float = 450.0,
+    scene: SceneOptions | None = None,
+    fps: float = FPS,
+    first_index: int = 0,
+    tilt_deg: float | None = None,
+    distance_range_ratio: tuple[float, float] | None = None,
+    on_frame: Callable[[], None] | None = None,
+) -> RenderedSequence:
     """Render one scripted motion (``make_motion``) with its truth; one seed draws the
     motion, then the background and the noise. Frame numbers start at ``first_index``."""
     rng = np.random.default_rng(seed)
-    motion = make_motion(MotionName(name), glove, n_frames=frames, fps=fps,
-                         distance_mm=distance_mm, tilt_deg=tilt_deg,
-                         distance_range_ratio=distance_range_ratio, rng=rng)
-    return render_motion(motion, camera, glove, rng=rng, scene=scene,
-                         first_index=first_index, name=name, on_frame=on_frame)
+    motion = make_motion(
+        MotionName(name),
+        glove,
+        n_frames=frames,
+        fps=fps,
+        distance_mm=distance_mm,
+        tilt_deg=tilt_deg,
+        distance_range_ratio=distance_range_ratio,
+        rng=rng,
+    )
+    return render_motion(
+        motion,
+        camera,
+        glove,
+        rng=rng,
+        scene=scene,
+        first_index=first_index,
+        name=name,
+        on_frame=on_frame,
+    )
 
 
-def track_sequence(seq: RenderedSequence, camera: CameraModel, glove: GloveProfile,
-                   method: Method, *, first_index: int = 0,
-                   on_pose: Callable[[HandPose, np.ndarray], None] | None = None,
-                   tracker: Tracker | None = None) -> list[dict[str, Any]]:
+def track_sequence(
+    seq: RenderedSequence,
+    camera: CameraModel,
+    glove: GloveProfile,
+    method: Method,
+    *,
+    first_index: int = 0,
+    on_pose: Callable[[HandPose, np.ndarray], None] | None = None,
+    tracker: Tracker | None = None,
+) -> list[dict[str, Any]]:
     """Track a rendered sequence from a fresh tracker; returns pose-stream records.
 
     ``tracker``: one to reuse (built for this camera, glove and method), ``reset()`` first
@@ -123,8 +171,10 @@ def track_sequence(seq: RenderedSequence, camera: CameraModel, glove: GloveProfi
     if tracker is None:
         tracker = Tracker(camera, glove, options=TrackerOptions(method=method))
     elif tracker.options.method is not method:
-        raise InputError(f"track_sequence: the tracker runs {tracker.options.method.value!r}, "
-                         f"not {method.value!r}")
+        raise InputError(
+            f"track_sequence: the tracker runs {tracker.options.method.value!r}, "
+            f"not {method.value!r}"
+        )
     else:
         tracker.reset()
     records = []
@@ -197,72 +247,147 @@ class Condition:
 _AT_DISTANCE = (0.95, 1.05)
 
 CONDITIONS: tuple[Condition, ...] = (
-    Condition("baseline", "the default scene: the fist and free motions every condition "
-              "below changes one thing of"),
-    Condition("dim_0.6", "exposure gain 0.6 on every surface and the background",
-              scene=SceneOptions(brightness=0.6)),
-    Condition("bright_1.4", "exposure gain 1.4 (white paper and light cloth clip)",
-              scene=SceneOptions(brightness=1.4)),
-    Condition("warm_3000k", "tungsten-like light at 3000 K under a 5500 K white balance",
-              scene=SceneOptions(color_temperature_k=3000.0)),
-    Condition("warm_3000k_calibrated", "warm_3000k after 'calibrate colors' on a separate "
-              "recording under the same light", scene=SceneOptions(color_temperature_k=3000.0),
-              calibrate=(Calibration.COLORS,)),
-    Condition("cool_6500k", "overcast-daylight light at 6500 K under a 5500 K white balance",
-              scene=SceneOptions(color_temperature_k=6500.0)),
-    Condition("motion_blur_8px", "the hand smeared by an 8 px line along its image motion",
-              scene=SceneOptions(motion_blur_px=8.0)),
-    Condition("jpeg_q60", "a standard JPEG at quality 60: chroma 4:2:0 and 8x8 DCT "
-              "quantisation", scene=SceneOptions(chroma_subsample="4:2:0", jpeg_quality=60)),
-    Condition("chroma_420", "chroma subsampled 4:2:0 only (what every video codec does)",
-              scene=SceneOptions(chroma_subsample="4:2:0")),
-    Condition("h264_style", "a low-bitrate H.264 stand-in: chroma 4:2:0 and coarse DCT "
-              "quantisation (JPEG quality 35), intra only",
-              scene=SceneOptions(chroma_subsample="4:2:0", jpeg_quality=35)),
-    Condition("occluded", "caps hidden by other digits: fingers curl, the thumb wraps "
-              "over them, the hand turns (motion 'curl')", motions=(MotionName.CURL,)),
-    Condition("distance_300", "the hand at 300 mm (depth within +-5 %)", distance_mm=300.0,
-              distance_range_ratio=_AT_DISTANCE),
-    Condition("distance_500", "the hand at 500 mm (depth within +-5 %)", distance_mm=500.0,
-              distance_range_ratio=_AT_DISTANCE),
-    Condition("distance_800", "the hand at 800 mm (depth within +-5 %)", distance_mm=800.0,
-              distance_range_ratio=_AT_DISTANCE),
-    Condition("tilt_60", "the palm tilted up to 60 deg away from the camera",
-              tilt_deg=60.0),
-    Condition("hand_small", "a hand 0.85x the profile's length, tracked with the profile",
-              hand_scale=0.85),
-    Condition("hand_large", "a hand 1.15x the profile's length, tracked with the profile",
-              hand_scale=1.15),
-    Condition("hand_small_calibrated", "hand_small after 'calibrate hand' on a separate "
-              "recording of the 'calibrate' motion", hand_scale=0.85,
-              calibrate=(Calibration.HAND,)),
-    Condition("hand_large_calibrated", "hand_large after 'calibrate hand' on a separate "
-              "recording of the 'calibrate' motion", hand_scale=1.15,
-              calibrate=(Calibration.HAND,)),
-    Condition("still", "a relaxed hand held still for 2 s: only sensor noise moves",
-              motions=(MotionName.STILL,), seconds=2.0),
-    Condition("sweep", "the still hand translated at 0.5 m/s round a 60 mm circle for 2 s",
-              motions=(MotionName.SWEEP,), seconds=2.0),
+    Condition(
+        "baseline",
+        "the default scene: the fist and free motions every condition below changes one thing of",
+    ),
+    Condition(
+        "dim_0.6",
+        "exposure gain 0.6 on every surface and the background",
+        scene=SceneOptions(brightness=0.6),
+    ),
+    Condition(
+        "bright_1.4",
+        "exposure gain 1.4 (white paper and light cloth clip)",
+        scene=SceneOptions(brightness=1.4),
+    ),
+    Condition(
+        "warm_3000k",
+        "tungsten-like light at 3000 K under a 5500 K white balance",
+        scene=SceneOptions(color_temperature_k=3000.0),
+    ),
+    Condition(
+        "warm_3000k_calibrated",
+        "warm_3000k after 'calibrate colors' on a separate recording under the same light",
+        scene=SceneOptions(color_temperature_k=3000.0),
+        calibrate=(Calibration.COLORS,),
+    ),
+    Condition(
+        "cool_6500k",
+        "overcast-daylight light at 6500 K under a 5500 K white balance",
+        scene=SceneOptions(color_temperature_k=6500.0),
+    ),
+    Condition(
+        "motion_blur_8px",
+        "the hand smeared by an 8 px line along its image motion",
+        scene=SceneOptions(motion_blur_px=8.0),
+    ),
+    Condition(
+        "jpeg_q60",
+        "a standard JPEG at quality 60: chroma 4:2:0 and 8x8 DCT quantisation",
+        scene=SceneOptions(chroma_subsample="4:2:0", jpeg_quality=60),
+    ),
+    Condition(
+        "chroma_420",
+        "chroma subsampled 4:2:0 only (what every video codec does)",
+        scene=SceneOptions(chroma_subsample="4:2:0"),
+    ),
+    Condition(
+        "h264_style",
+        "a low-bitrate H.264 stand-in: chroma 4:2:0 and coarse DCT "
+        "quantisation (JPEG quality 35), intra only",
+        scene=SceneOptions(chroma_subsample="4:2:0", jpeg_quality=35),
+    ),
+    Condition(
+        "occluded",
+        "caps hidden by other digits: fingers curl, the thumb wraps "
+        "over them, the hand turns (motion 'curl')",
+        motions=(MotionName.CURL,),
+    ),
+    Condition(
+        "distance_300",
+        "the hand at 300 mm (depth within +-5 %)",
+        distance_mm=300.0,
+        distance_range_ratio=_AT_DISTANCE,
+    ),
+    Condition(
+        "distance_500",
+        "the hand at 500 mm (depth within +-5 %)",
+        distance_mm=500.0,
+        distance_range_ratio=_AT_DISTANCE,
+    ),
+    Condition(
+        "distance_800",
+        "the hand at 800 mm (depth within +-5 %)",
+        distance_mm=800.0,
+        distance_range_ratio=_AT_DISTANCE,
+    ),
+    Condition("tilt_60", "the palm tilted up to 60 deg away from the camera", tilt_deg=60.0),
+    Condition(
+        "hand_small", "a hand 0.85x the profile's length, tracked with the profile", hand_scale=0.85
+    ),
+    Condition(
+        "hand_large", "a hand 1.15x the profile's length, tracked with the profile", hand_scale=1.15
+    ),
+    Condition(
+        "hand_small_calibrated",
+        "hand_small after 'calibrate hand' on a separate recording of the 'calibrate' motion",
+        hand_scale=0.85,
+        calibrate=(Calibration.HAND,),
+    ),
+    Condition(
+        "hand_large_calibrated",
+        "hand_large after 'calibrate hand' on a separate recording of the 'calibrate' motion",
+        hand_scale=1.15,
+        calibrate=(Calibration.HAND,),
+    ),
+    Condition(
+        "still",
+        "a relaxed hand held still for 2 s: only sensor noise moves",
+        motions=(MotionName.STILL,),
+        seconds=2.0,
+    ),
+    Condition(
+        "sweep",
+        "the still hand translated at 0.5 m/s round a 60 mm circle for 2 s",
+        motions=(MotionName.SWEEP,),
+        seconds=2.0,
+    ),
 )
 CONDITION_NAMES: tuple[str, ...] = tuple(c.name for c in CONDITIONS)
 
 #: The metrics each condition reports (``score`` keys).
 CONDITION_KEYS: tuple[str, ...] = (
-    "frames", "fingertip_error_mm_median", "fingertip_error_mm_p95",
-    "thumb_tip_error_mm_median", "joint_error_deg_median", "abduction_error_deg_median",
-    "thumb_error_deg_median", "all_joints_error_deg_median", "all_joints_error_deg_p95",
-    "palm_rotation_error_deg_median", "palm_translation_error_mm_median",
-    "marker_visible_frames", "tracked_fraction", "palm_measured_fraction", "hidden_caps",
-    "hidden_flagged_fraction", "partly_covered_frames",
+    "frames",
+    "fingertip_error_mm_median",
+    "fingertip_error_mm_p95",
+    "thumb_tip_error_mm_median",
+    "joint_error_deg_median",
+    "abduction_error_deg_median",
+    "thumb_error_deg_median",
+    "all_joints_error_deg_median",
+    "all_joints_error_deg_p95",
+    "palm_rotation_error_deg_median",
+    "palm_translation_error_mm_median",
+    "marker_visible_frames",
+    "tracked_fraction",
+    "palm_measured_fraction",
+    "hidden_caps",
+    "hidden_flagged_fraction",
+    "partly_covered_frames",
     "palm_available_fraction_partly_covered",
     "palm_rotation_error_deg_partly_covered_median",
-    "palm_translation_error_mm_partly_covered_median", "jitter_mm_std", "lag_frames",
+    "palm_translation_error_mm_partly_covered_median",
+    "jitter_mm_std",
+    "lag_frames",
     "ms_per_frame_median",
 )
 #: The summary keys taken from the occlusion pool (the four experiments and ``occluded``)
 #: rather than from the four experiments alone, which hide no cap.
 OCCLUSION_KEYS: tuple[str, ...] = (
-    "hidden_caps", "hidden_flagged_fraction", "partly_covered_frames",
+    "hidden_caps",
+    "hidden_flagged_fraction",
+    "partly_covered_frames",
     "palm_available_fraction_partly_covered",
     "palm_rotation_error_deg_partly_covered_median",
     "palm_rotation_error_deg_partly_covered_p95",
@@ -298,18 +423,25 @@ class BenchConfig:
                 raise InputError(f"{key} must be a whole number >= 2, got {v!r}")
         unknown = [e for e in self.experiments if e not in EXPERIMENTS]
         if unknown:
-            raise InputError(f"unknown experiment(s) {', '.join(unknown)}; choose from "
-                             f"{', '.join(EXPERIMENTS)}")
+            raise InputError(
+                f"unknown experiment(s) {', '.join(unknown)}; choose from {', '.join(EXPERIMENTS)}"
+            )
         if self.conditions is not None:
-            bad = [c for c in self.conditions if c not in CONDITION_NAMES and c != "mocap"
-                   and not (c.startswith(MOCAP_PREFIX) and len(c) > len(MOCAP_PREFIX))]
+            bad = [
+                c
+                for c in self.conditions
+                if c not in CONDITION_NAMES
+                and c != "mocap"
+                and not (c.startswith(MOCAP_PREFIX) and len(c) > len(MOCAP_PREFIX))
+            ]
             if bad:
-                raise InputError(f"unknown condition(s) {', '.join(bad)}; choose from "
-                                 f"{', '.join(CONDITION_NAMES)}, mocap, mocap:NAME")
+                raise InputError(
+                    f"unknown condition(s) {', '.join(bad)}; choose from "
+                    f"{', '.join(CONDITION_NAMES)}, mocap, mocap:NAME"
+                )
 
 
-def load_mocap_motions(glove: GloveProfile, *, frames: int, fps: float = FPS
-                       ) -> list[Motion]:
+def load_mocap_motions(glove: GloveProfile, *, frames: int, fps: float = FPS) -> list[Motion]:
     """The recorded motions of ``imageglove.synth.mocap`` ([] when that module or its data
     is absent)."""
     try:
@@ -347,14 +479,19 @@ def _motion_seed(seed: int, motion: MotionName) -> int:
     return seed + 100 + list(MotionName).index(motion)
 
 
-def plan_bench(config: BenchConfig, glove: GloveProfile
-               ) -> tuple[list[_Planned], dict[str, str]]:
+def plan_bench(config: BenchConfig, glove: GloveProfile) -> tuple[list[_Planned], dict[str, str]]:
     """Every sequence the bench renders, in order, and each condition's description."""
     plan: list[_Planned] = []
     for i, name in enumerate(config.experiments):
         rng = np.random.default_rng(config.seed + i)
-        motion = make_motion(MotionName(name), glove, n_frames=config.frames_per_experiment,
-                             fps=FPS, distance_mm=config.distance_mm, rng=rng)
+        motion = make_motion(
+            MotionName(name),
+            glove,
+            n_frames=config.frames_per_experiment,
+            fps=FPS,
+            distance_mm=config.distance_mm,
+            rng=rng,
+        )
         plan.append(_Planned("experiments", name, motion, glove, SceneOptions(), rng))
     wanted = config.conditions
     descriptions: dict[str, str] = {}
@@ -362,40 +499,68 @@ def plan_bench(config: BenchConfig, glove: GloveProfile
         if wanted is not None and cond.name not in wanted:
             continue
         descriptions[cond.name] = cond.description
-        render_glove = glove if cond.hand_scale == 1.0 else default_glove(
-            glove.handedness, glove.hand_length_mm * cond.hand_scale, marker=glove.marker)
+        render_glove = (
+            glove
+            if cond.hand_scale == 1.0
+            else default_glove(
+                glove.handedness, glove.hand_length_mm * cond.hand_scale, marker=glove.marker
+            )
+        )
         frames = config.frames_per_condition
         if cond.seconds is not None:
             frames = min(frames, int(round(cond.seconds * FPS)))
         for m in cond.motions:
             rng = np.random.default_rng(_motion_seed(config.seed, m))
-            motion = make_motion(m, render_glove, n_frames=frames, fps=FPS,
-                                 distance_mm=cond.distance_mm or config.distance_mm,
-                                 tilt_deg=cond.tilt_deg,
-                                 distance_range_ratio=cond.distance_range_ratio, rng=rng)
-            plan.append(_Planned(cond.name, m.value, motion, render_glove, cond.scene, rng,
-                                 cond.calibrate))
+            motion = make_motion(
+                m,
+                render_glove,
+                n_frames=frames,
+                fps=FPS,
+                distance_mm=cond.distance_mm or config.distance_mm,
+                tilt_deg=cond.tilt_deg,
+                distance_range_ratio=cond.distance_range_ratio,
+                rng=rng,
+            )
+            plan.append(
+                _Planned(cond.name, m.value, motion, render_glove, cond.scene, rng, cond.calibrate)
+            )
     if wanted is None or any(c == "mocap" or c.startswith(MOCAP_PREFIX) for c in wanted):
         recorded = load_mocap_motions(glove, frames=config.frames_per_condition, fps=FPS)
         names = [_mocap_name(m) for m in recorded]
         if wanted is not None:
             missing = [c for c in wanted if c.startswith(MOCAP_PREFIX) and c not in names]
             if missing:
-                raise InputError(f"no recorded motion {', '.join(missing)} (available: "
-                                 f"{', '.join(names) or 'none'})")
+                raise InputError(
+                    f"no recorded motion {', '.join(missing)} (available: "
+                    f"{', '.join(names) or 'none'})"
+                )
         for j, (name, motion) in enumerate(zip(names, recorded, strict=True)):
             if wanted is not None and "mocap" not in wanted and name not in wanted:
                 continue
             descriptions[name] = "a recorded motion (synth/mocap.py), the default scene"
-            plan.append(_Planned(name, name, motion, glove, SceneOptions(),
-                                 np.random.default_rng(config.seed + 1000 + j)))
+            plan.append(
+                _Planned(
+                    name,
+                    name,
+                    motion,
+                    glove,
+                    SceneOptions(),
+                    np.random.default_rng(config.seed + 1000 + j),
+                )
+            )
     return plan, descriptions
 
 
-def calibrated_profile(steps: Sequence[Calibration], camera: CameraModel,
-                       glove: GloveProfile, render_glove: GloveProfile,
-                       scene: SceneOptions, *, seed: int, distance_mm: float
-                       ) -> GloveProfile:
+def calibrated_profile(
+    steps: Sequence[Calibration],
+    camera: CameraModel,
+    glove: GloveProfile,
+    render_glove: GloveProfile,
+    scene: SceneOptions,
+    *,
+    seed: int,
+    distance_mm: float,
+) -> GloveProfile:
     """``glove`` after the set-up steps, each run as a user would: on a recording of the
     hand (``render_glove``) under ``scene``, rendered for the purpose and never scored."""
     profile = glove
@@ -403,32 +568,54 @@ def calibrated_profile(steps: Sequence[Calibration], camera: CameraModel,
         if step is Calibration.COLORS:
             from imageglove.calibrate.colors import calibrate_colors, with_colors
 
-            seq = render_sequence(MotionName.FREE.value, camera, render_glove,
-                                  frames=COLOR_CALIBRATION_FRAMES, seed=seed,
-                                  distance_mm=distance_mm, scene=scene)
-            result = calibrate_colors(seq.images, camera, profile,
-                                      max_frames=COLOR_CALIBRATION_USED,
-                                      rng=np.random.default_rng(seed))
+            seq = render_sequence(
+                MotionName.FREE.value,
+                camera,
+                render_glove,
+                frames=COLOR_CALIBRATION_FRAMES,
+                seed=seed,
+                distance_mm=distance_mm,
+                scene=scene,
+            )
+            result = calibrate_colors(
+                seq.images,
+                camera,
+                profile,
+                max_frames=COLOR_CALIBRATION_USED,
+                rng=np.random.default_rng(seed),
+            )
             profile = with_colors(profile, result.model)
         elif step is Calibration.HAND:
             from imageglove.calibrate.hand import calibrate_hand, observe
             from imageglove.io.sources import Frame
 
-            seq = render_sequence(MotionName.CALIBRATION.value, camera, render_glove,
-                                  frames=HAND_CALIBRATION_FRAMES, seed=seed,
-                                  distance_mm=distance_mm, scene=scene,
-                                  fps=HAND_CALIBRATION_FPS)
-            frames = (Frame(i, float(t), img) for i, (img, t)
-                      in enumerate(zip(seq.images, seq.timestamps_s, strict=True)))
+            seq = render_sequence(
+                MotionName.CALIBRATION.value,
+                camera,
+                render_glove,
+                frames=HAND_CALIBRATION_FRAMES,
+                seed=seed,
+                distance_mm=distance_mm,
+                scene=scene,
+                fps=HAND_CALIBRATION_FPS,
+            )
+            frames = (
+                Frame(i, float(t), img)
+                for i, (img, t) in enumerate(zip(seq.images, seq.timestamps_s, strict=True))
+            )
             profile = calibrate_hand(observe(frames, camera, profile), camera, profile).glove
         else:
             raise InputError(f"unknown calibration step {step!r}")
     return profile
 
 
-def run_bench(config: BenchConfig = BenchConfig(), *, camera: CameraModel | None = None,
-              glove: GloveProfile | None = None,
-              progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+def run_bench(
+    config: BenchConfig = BenchConfig(),
+    *,
+    camera: CameraModel | None = None,
+    glove: GloveProfile | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
     """Render, track and score; returns the JSON-ready report (docs/benchmark.md).
 
     ``progress(done, total)`` is called after every rendered and every tracked frame.
@@ -450,36 +637,62 @@ def run_bench(config: BenchConfig = BenchConfig(), *, camera: CameraModel | None
     per_exp: dict[str, dict[str, Any]] = {}
     first = 0
     threads = cv2.getNumThreads()
-    trackers = {m: Tracker(camera, glove, options=TrackerOptions(method=m))
-                for m in config.methods}
+    trackers = {m: Tracker(camera, glove, options=TrackerOptions(method=m)) for m in config.methods}
     # condition -> (its calibrated profile, a tracker per method for it)
     calibrated: dict[str, tuple[GloveProfile, dict[Method, Tracker]]] = {}
     for p in plan:
         profile, tracker_of = glove, trackers
         if p.calibrate:
             if p.group not in calibrated:
-                fitted = calibrated_profile(p.calibrate, camera, glove, p.glove, p.scene,
-                                            seed=config.seed + CALIBRATION_SEED_OFFSET,
-                                            distance_mm=config.distance_mm)
-                calibrated[p.group] = (fitted, {
-                    m: Tracker(camera, fitted, options=TrackerOptions(method=m))
-                    for m in config.methods})
+                fitted = calibrated_profile(
+                    p.calibrate,
+                    camera,
+                    glove,
+                    p.glove,
+                    p.scene,
+                    seed=config.seed + CALIBRATION_SEED_OFFSET,
+                    distance_mm=config.distance_mm,
+                )
+                calibrated[p.group] = (
+                    fitted,
+                    {
+                        m: Tracker(camera, fitted, options=TrackerOptions(method=m))
+                        for m in config.methods
+                    },
+                )
             profile, tracker_of = calibrated[p.group]
         # Rendering may use every core; it is not timed.
-        seq = render_motion(p.motion, camera, p.glove, rng=p.rng, scene=p.scene,
-                            first_index=first, name=p.name, on_frame=tick)
+        seq = render_motion(
+            p.motion,
+            camera,
+            p.glove,
+            rng=p.rng,
+            scene=p.scene,
+            first_index=first,
+            name=p.name,
+            on_frame=tick,
+        )
         cv2.setNumThreads(1)  # processing times are one core's
         try:
             for method in config.methods:
-                est = track_sequence(seq, camera, profile, method, first_index=first,
-                                     on_pose=lambda *_: tick(), tracker=tracker_of[method])
+                est = track_sequence(
+                    seq,
+                    camera,
+                    profile,
+                    method,
+                    first_index=first,
+                    on_pose=lambda *_: tick(),
+                    tracker=tracker_of[method],
+                )
                 est_all, truth_all = streams.setdefault(p.group, {}).setdefault(
-                    method.value, ([], []))
+                    method.value, ([], [])
+                )
                 est_all += est
                 truth_all += seq.truth
                 if p.group == "experiments":
                     per_exp.setdefault(p.name, {})[method.value] = score(
-                        stream_from_records(est), stream_from_records(list(seq.truth)))
+                        stream_from_records(est), stream_from_records(list(seq.truth))
+                    )
         finally:
             cv2.setNumThreads(threads)
         first += len(seq.images)
@@ -500,22 +713,28 @@ def run_bench(config: BenchConfig = BenchConfig(), *, camera: CameraModel | None
         s["conditions"] = conditions
         summary[m] = s
     return {
-        "format": "imageglove-bench", "version": 1,
-        "config": {"frames_per_experiment": config.frames_per_experiment,
-                   "frames_per_condition": config.frames_per_condition,
-                   "seed": config.seed, "distance_mm": config.distance_mm,
-                   "experiments": list(config.experiments),
-                   "conditions": descriptions,
-                   "methods": [m.value for m in config.methods],
-                   "camera": f"{camera.width}x{camera.height} f={camera.fx:.0f}px",
-                   "hand_length_mm": glove.hand_length_mm, "threads": 1},
+        "format": "imageglove-bench",
+        "version": 1,
+        "config": {
+            "frames_per_experiment": config.frames_per_experiment,
+            "frames_per_condition": config.frames_per_condition,
+            "seed": config.seed,
+            "distance_mm": config.distance_mm,
+            "experiments": list(config.experiments),
+            "conditions": descriptions,
+            "methods": [m.value for m in config.methods],
+            "camera": f"{camera.width}x{camera.height} f={camera.fx:.0f}px",
+            "hand_length_mm": glove.hand_length_mm,
+            "threads": 1,
+        },
         "summary": json_ready(summary),
         "experiments": json_ready(per_exp),
     }
 
 
-def _score_pool(streams: dict[str, dict[str, tuple[list, list]]], groups: Sequence[str],
-                method: str) -> dict[str, Any]:
+def _score_pool(
+    streams: dict[str, dict[str, tuple[list, list]]], groups: Sequence[str], method: str
+) -> dict[str, Any]:
     """``score`` of the named groups' sequences pooled (an empty dict if none ran)."""
     est, truth = [], []
     for g in groups:
@@ -536,8 +755,9 @@ def summary_columns(report: dict[str, Any], methods: Sequence[str]) -> dict[str,
     return cols
 
 
-def condition_rows(report: dict[str, Any], methods: Sequence[str]
-                   ) -> dict[str, dict[str, dict[str, Any]]]:
+def condition_rows(
+    report: dict[str, Any], methods: Sequence[str]
+) -> dict[str, dict[str, dict[str, Any]]]:
     """``{condition: {method: metrics}}`` for ``evaluation.format_conditions_table``."""
     rows: dict[str, dict[str, dict[str, Any]]] = {}
     for m in methods:

@@ -102,8 +102,9 @@ class CameraModel:
         single = p.ndim == 1
         p = np.ascontiguousarray(p.reshape(-1, 3))  # cv2.projectPoints needs contiguous rows
         if self._has_distortion:
-            uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), self.camera_matrix,
-                                      self.dist_coeffs)
+            uv, _ = cv2.projectPoints(
+                p, np.zeros(3), np.zeros(3), self.camera_matrix, self.dist_coeffs
+            )
             uv = uv.reshape(-1, 2)
         else:
             z = p[:, 2]
@@ -116,8 +117,12 @@ class CameraModel:
         """Undistorted normalised image coordinates (x/z, y/z) of pixels, shape (N, 2)."""
         uv = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
         if self._has_distortion:
-            xy = _undistort_iter(uv.reshape(-1, 1, 2), self.camera_matrix, self.dist_coeffs,
-                                 (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10))
+            xy = _undistort_iter(
+                uv.reshape(-1, 1, 2),
+                self.camera_matrix,
+                self.dist_coeffs,
+                (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
+            )
             return xy.reshape(-1, 2)
         return np.column_stack(((uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy))
 
@@ -153,8 +158,7 @@ class CameraModel:
         return CameraModel(K, self.dist_coeffs, self.width * factor, self.height * factor)
 
 
-def _undistort_iter(src: np.ndarray, K: np.ndarray, d: np.ndarray, criteria: tuple
-                    ) -> np.ndarray:
+def _undistort_iter(src: np.ndarray, K: np.ndarray, d: np.ndarray, criteria: tuple) -> np.ndarray:
     """Iterate undistortion to convergence (OpenCV's default stops after 5 iterations):
     OpenCV 4 spells it ``undistortPointsIter``, OpenCV 5 ``undistortPoints(..., criteria)``."""
     if hasattr(cv2, "undistortPointsIter"):
@@ -192,13 +196,16 @@ def load_camera(path: str | Path) -> CameraModel:
     """
     p = Path(path)
     if not p.is_file():
-        raise InputError(f"{p}: camera file not found; pass --calibration with an OpenCV YAML file "
-                         "or run 'imageglove calibrate camera'")
+        raise InputError(
+            f"{p}: camera file not found; pass --calibration with an OpenCV YAML file "
+            "or run 'imageglove calibrate camera'"
+        )
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:
-        raise InputError(f"{p}: not a readable OpenCV FileStorage file ({_first_line(exc)})"
-                         ) from None
+        raise InputError(
+            f"{p}: not a readable OpenCV FileStorage file ({_first_line(exc)})"
+        ) from None
     try:
         if not fs.isOpened():
             raise InputError(f"{p}: not a readable OpenCV FileStorage file")
@@ -216,8 +223,9 @@ def load_camera(path: str | Path) -> CameraModel:
     if not (float(w).is_integer() and float(h).is_integer()):
         raise InputError(f"{p}: image_width and image_height must be whole numbers")
     try:
-        return CameraModel(values["camera_matrix"], values["distortion_coefficients"],
-                           int(w), int(h))
+        return CameraModel(
+            values["camera_matrix"], values["distortion_coefficients"], int(w), int(h)
+        )
     except InputError as exc:
         raise InputError(f"{p}: {exc}") from None
 

@@ -77,8 +77,10 @@ class ColorLUT:
         n = 1 << int(self.bits)
         t = np.array(self.table)  # a private copy: the caller's array stays writable
         if t.shape != (n, n, n) or t.dtype != np.uint8:
-            raise InputError(f"LUT table for {self.bits} bits must be ({n}, {n}, {n}) uint8, "
-                             f"got {t.shape} {t.dtype}")
+            raise InputError(
+                f"LUT table for {self.bits} bits must be ({n}, {n}, {n}) uint8, "
+                f"got {t.shape} {t.dtype}"
+            )
         t.setflags(write=False)
         object.__setattr__(self, "table", t)
         object.__setattr__(self, "bits", int(self.bits))
@@ -127,18 +129,28 @@ class CapObservations:
         }
         for name, a in fields.items():
             if a.shape[:1] != p.shape[:1] or a.ndim != (2 if name == "pixels" else 1):
-                raise InputError(f"CapObservations.{name} must have one row per cap "
-                                 f"({p.shape[0]}), got shape {a.shape}")
+                raise InputError(
+                    f"CapObservations.{name} must have one row per cap "
+                    f"({p.shape[0]}), got shape {a.shape}"
+                )
             a.setflags(write=False)
             object.__setattr__(self, name, a)
 
 
 def _check_frame(frame_bgr: np.ndarray) -> None:
-    if (not isinstance(frame_bgr, np.ndarray) or frame_bgr.ndim != 3
-            or frame_bgr.shape[2] != 3 or frame_bgr.dtype != np.uint8
-            or frame_bgr.shape[0] == 0 or frame_bgr.shape[1] == 0):
-        got = (f"{type(frame_bgr).__name__}" if not isinstance(frame_bgr, np.ndarray)
-               else f"shape {frame_bgr.shape} {frame_bgr.dtype}")
+    if (
+        not isinstance(frame_bgr, np.ndarray)
+        or frame_bgr.ndim != 3
+        or frame_bgr.shape[2] != 3
+        or frame_bgr.dtype != np.uint8
+        or frame_bgr.shape[0] == 0
+        or frame_bgr.shape[1] == 0
+    ):
+        got = (
+            f"{type(frame_bgr).__name__}"
+            if not isinstance(frame_bgr, np.ndarray)
+            else f"shape {frame_bgr.shape} {frame_bgr.dtype}"
+        )
         raise InputError(f"a frame must be an (H, W, 3) uint8 BGR image, got {got}")
 
 
@@ -158,8 +170,9 @@ def _hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     chroma = v - c.min(axis=-1)
     s = np.divide(chroma, v, out=np.zeros_like(v), where=v > 0)
     safe = np.where(chroma > 0, chroma, 1.0)
-    h = np.where(v == r, (g - b) / safe,
-                 np.where(v == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe))
+    h = np.where(
+        v == r, (g - b) / safe, np.where(v == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe)
+    )
     return np.mod(60.0 * h, 360.0), s, v
 
 
@@ -168,9 +181,16 @@ def _hue_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.minimum(d, 360.0 - d)
 
 
-def _classify(rgb: np.ndarray, ref_hue: np.ndarray, overexposed_hue: np.ndarray,
-              clip_value: float, *, hue_tol_deg: float, min_saturation: float,
-              min_value: float) -> np.ndarray:
+def _classify(
+    rgb: np.ndarray,
+    ref_hue: np.ndarray,
+    overexposed_hue: np.ndarray,
+    clip_value: float,
+    *,
+    hue_tol_deg: float,
+    min_saturation: float,
+    min_value: float,
+) -> np.ndarray:
     """The membership rule (module docstring) for (..., 3) RGB colours → (...) uint8.
 
     ``ref_hue`` is (K,) degrees; ``overexposed_hue`` (K, G) degrees, the references' hues
@@ -180,10 +200,14 @@ def _classify(rgb: np.ndarray, ref_hue: np.ndarray, overexposed_hue: np.ndarray,
     d = _hue_distance(h[..., None], ref_hue)
     clipped = v >= clip_value
     d[clipped] = np.minimum(
-        d[clipped], _hue_distance(h[clipped][:, None, None], overexposed_hue).min(axis=-1))
+        d[clipped], _hue_distance(h[clipped][:, None, None], overexposed_hue).min(axis=-1)
+    )
     nearest = d.argmin(axis=-1)
-    ok = ((v >= min_value) & (s >= min_saturation)
-          & (np.take_along_axis(d, nearest[..., None], axis=-1)[..., 0] <= hue_tol_deg))
+    ok = (
+        (v >= min_value)
+        & (s >= min_saturation)
+        & (np.take_along_axis(d, nearest[..., None], axis=-1)[..., 0] <= hue_tol_deg)
+    )
     return np.where(ok, nearest + 1, 0).astype(np.uint8)
 
 
@@ -194,9 +218,14 @@ MIN_SATURATION = 0.45
 MIN_VALUE = 50.0
 
 
-def build_lut(reference_rgb: np.ndarray, *, bits: int = 5, hue_tol_deg: float = HUE_TOL_DEG,
-              min_saturation: float = MIN_SATURATION, min_value: float = MIN_VALUE
-              ) -> ColorLUT:
+def build_lut(
+    reference_rgb: np.ndarray,
+    *,
+    bits: int = 5,
+    hue_tol_deg: float = HUE_TOL_DEG,
+    min_saturation: float = MIN_SATURATION,
+    min_value: float = MIN_VALUE,
+) -> ColorLUT:
     """A lookup table that labels each cap's colour, robust to brightness.
 
     Parameters
@@ -226,8 +255,9 @@ def build_lut(reference_rgb: np.ndarray, *, bits: int = 5, hue_tol_deg: float = 
     """
     ref = np.asarray(reference_rgb)
     if ref.ndim != 2 or ref.shape[1] != 3 or not 1 <= ref.shape[0] <= 255:
-        raise InputError(f"reference colours must be (K, 3) RGB with 1 <= K <= 255, "
-                         f"got shape {ref.shape}")
+        raise InputError(
+            f"reference colours must be (K, 3) RGB with 1 <= K <= 255, got shape {ref.shape}"
+        )
     if not (np.issubdtype(ref.dtype, np.integer) and ref.min() >= 0 and ref.max() <= 255):
         raise InputError(f"reference colours must be 0-255 integers, got {ref.dtype}")
     if not (isinstance(bits, (int, np.integer)) and 1 <= bits <= 8):
@@ -245,7 +275,8 @@ def build_lut(reference_rgb: np.ndarray, *, bits: int = 5, hue_tol_deg: float = 
             f"reference colour {k} (RGB {tuple(int(c) for c in ref[k])}: saturation "
             f"{ref_sat[k]:.2f}, value {ref_val[k]:.0f}) {why}; a cap colour needs saturation "
             f">= {min_saturation} and value >= {min_value} (choose a more vivid colour or "
-            f"lower the gate)")
+            f"lower the gate)"
+        )
 
     dull = np.flatnonzero((ref_sat < min_saturation) | (ref_val < min_value))
     if dull.size:
@@ -256,7 +287,8 @@ def build_lut(reference_rgb: np.ndarray, *, bits: int = 5, hue_tol_deg: float = 
         raise InputError(
             f"reference colours {i} and {j} are {gap[i, j]:.0f}° apart in hue; each cap's "
             f"class reaches {hue_tol_deg}° either side of its hue, so caps need hues more "
-            f"than {2.0 * hue_tol_deg}° apart (lower hue_tol_deg or choose other colours)")
+            f"than {2.0 * hue_tol_deg}° apart (lower hue_tol_deg or choose other colours)"
+        )
     n = 1 << int(bits)
     centre = (np.arange(n) + 0.5) * (256.0 / n) - 0.5  # mean of the 8-bit values a cell holds
     gains = np.linspace(1.0, _MAX_OVEREXPOSURE, 51)
@@ -264,15 +296,22 @@ def build_lut(reference_rgb: np.ndarray, *, bits: int = 5, hue_tol_deg: float = 
     g, r = np.meshgrid(centre, centre, indexing="ij")
     table = np.empty((n, n, n), np.uint8)
     for plane, b in enumerate(centre):  # one blue plane at a time keeps 8 bits in memory
-        table[plane] = _classify(np.stack([r, g, np.full_like(r, b)], axis=-1), ref_hue,
-                                 overexposed_hue, centre[-1], hue_tol_deg=hue_tol_deg,
-                                 min_saturation=min_saturation, min_value=min_value)
+        table[plane] = _classify(
+            np.stack([r, g, np.full_like(r, b)], axis=-1),
+            ref_hue,
+            overexposed_hue,
+            centre[-1],
+            hue_tol_deg=hue_tol_deg,
+            min_saturation=min_saturation,
+            min_value=min_value,
+        )
     shift = 8 - int(bits)
     got = table[ref[:, 2] >> shift, ref[:, 1] >> shift, ref[:, 0] >> shift]
     bad = np.flatnonzero(got != np.arange(1, len(ref) + 1))
     if bad.size:
-        raise reject(int(bad[0]), f"is so near the gates that its {bits}-bit table cell is "
-                                  "background")
+        raise reject(
+            int(bad[0]), f"is so near the gates that its {bits}-bit table cell is background"
+        )
     return ColorLUT(table, int(bits))
 
 
@@ -296,12 +335,18 @@ class CapDetector:
         0.05 px median error on synthetic caps, against 0.2 px on the resized frame).
     """
 
-    def __init__(self, lut: ColorLUT, *, scale: float = 0.5, erode_px: int = 1,
-                 min_pixels: int = 24, confident_pixels: int = 200,
-                 refine: bool = True) -> None:
+    def __init__(
+        self,
+        lut: ColorLUT,
+        *,
+        scale: float = 0.5,
+        erode_px: int = 1,
+        min_pixels: int = 24,
+        confident_pixels: int = 200,
+        refine: bool = True,
+    ) -> None:
         if not isinstance(lut, ColorLUT):
-            raise InputError(f"lut must be a ColorLUT (see build_lut), got "
-                             f"{type(lut).__name__}")
+            raise InputError(f"lut must be a ColorLUT (see build_lut), got {type(lut).__name__}")
         if not 0.0 < scale <= 1.0:
             raise InputError(f"scale must be in (0, 1], got {scale}")
         if not (isinstance(erode_px, (int, np.integer)) and erode_px >= 1):
@@ -309,8 +354,9 @@ class CapDetector:
         if not (isinstance(min_pixels, (int, np.integer)) and min_pixels >= 1):
             raise InputError(f"min_pixels must be an integer >= 1, got {min_pixels!r}")
         if not confident_pixels >= min_pixels:
-            raise InputError(f"confident_pixels ({confident_pixels}) must be at least "
-                             f"min_pixels ({min_pixels})")
+            raise InputError(
+                f"confident_pixels ({confident_pixels}) must be at least min_pixels ({min_pixels})"
+            )
         self.lut = lut
         self.scale = float(scale)
         self.erode_px = int(erode_px)
@@ -336,8 +382,9 @@ class CapDetector:
         hi = cv2.dilate(labels, self._kernel)
         return cv2.bitwise_and(lo, cv2.compare(lo, hi, cv2.CMP_EQ))
 
-    def _refine(self, frame_bgr: np.ndarray, k: int, box: tuple[int, int, int, int]
-                ) -> tuple[float, float] | None:
+    def _refine(
+        self, frame_bgr: np.ndarray, k: int, box: tuple[int, int, int, int]
+    ) -> tuple[float, float] | None:
         """Centroid of class ``k``'s largest full-resolution region inside ``box``.
 
         Not eroded: the resized frame's erosion already chose the region, and taking the
@@ -346,17 +393,22 @@ class CapDetector:
         """
         x0, y0, x1, y1 = box
         mask = (self._label(frame_bgr[y0:y1, x0:x1]) == k + 1).astype(np.uint8)
-        n, _, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8,
-                                                              ltype=cv2.CV_16U)
+        n, _, stats, cents = cv2.connectedComponentsWithStats(
+            mask, connectivity=8, ltype=cv2.CV_16U
+        )
         if n < 2:
             return None
         i = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
         return float(cents[i, 0]) + x0, float(cents[i, 1]) + y0
 
-    def detect(self, frame_bgr: np.ndarray, *,
-               roi: tuple[int, int, int, int] | None = None,
-               expected_px: np.ndarray | None = None,
-               gate_px: float | np.ndarray = np.inf) -> CapObservations:
+    def detect(
+        self,
+        frame_bgr: np.ndarray,
+        *,
+        roi: tuple[int, int, int, int] | None = None,
+        expected_px: np.ndarray | None = None,
+        gate_px: float | np.ndarray = np.inf,
+    ) -> CapObservations:
         """Every cap's centroid in one frame.
 
         Parameters
@@ -391,14 +443,16 @@ class CapDetector:
             x1, y1 = min(W, int(roi[2])), min(H, int(roi[3]))
             if x1 - x0 < 2 or y1 - y0 < 2:
                 K = self.num_classes
-                return CapObservations(np.full((K, 2), np.nan), np.zeros(K, np.int64),
-                                       np.zeros(K), np.zeros(K, bool))
+                return CapObservations(
+                    np.full((K, 2), np.nan), np.zeros(K, np.int64), np.zeros(K), np.zeros(K, bool)
+                )
             x0, x1 = self._whole_blocks(x0, x1, W)
             y0, y1 = self._whole_blocks(y0, y1, H)
             shifted = None if expected_px is None else np.asarray(expected_px) - (x0, y0)
             obs = self._detect(frame_bgr[y0:y1, x0:x1], shifted, gate_px)
-            return CapObservations(obs.pixels + (x0, y0), obs.pixel_counts,
-                                   obs.confidence, obs.seen)
+            return CapObservations(
+                obs.pixels + (x0, y0), obs.pixel_counts, obs.confidence, obs.seen
+            )
         return self._detect(frame_bgr, expected_px, gate_px)
 
     def _whole_blocks(self, lo: int, hi: int, size: int) -> tuple[int, int]:
@@ -417,19 +471,22 @@ class CapDetector:
             return size - (grown - lo), size
         return lo, lo + (hi - lo) // n * n
 
-    def _detect(self, frame_bgr: np.ndarray, expected_px: np.ndarray | None,
-                gate_px: float | np.ndarray) -> CapObservations:
+    def _detect(
+        self, frame_bgr: np.ndarray, expected_px: np.ndarray | None, gate_px: float | np.ndarray
+    ) -> CapObservations:
         H, W = frame_bgr.shape[:2]
         gates = np.broadcast_to(np.asarray(gate_px, dtype=np.float64), (self.num_classes,))
         w, h = max(1, round(W * self.scale)), max(1, round(H * self.scale))
-        small = (frame_bgr if (w, h) == (W, H)
-                 else cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_AREA))
+        small = (
+            frame_bgr
+            if (w, h) == (W, H)
+            else cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_AREA)
+        )
         kx, ky = W / w, H / h  # full-resolution pixels per resized pixel
         eroded = self._erode(self._label(small))
         # Distinct 8-connected components never share a 2×2 block, which bounds their count.
         ltype = cv2.CV_16U if ((w + 1) // 2) * ((h + 1) // 2) < 65535 else cv2.CV_32S
-        n, cc, stats, cents = cv2.connectedComponentsWithStats(eroded, connectivity=8,
-                                                               ltype=ltype)
+        n, cc, stats, cents = cv2.connectedComponentsWithStats(eroded, connectivity=8, ltype=ltype)
         fg = eroded > 0
         cls = np.zeros(n, np.uint8)  # erosion left every component a single class
         cls[cc[fg]] = eroded[fg]  # type: ignore[index]  # OpenCV's stubs: labels int|float
@@ -463,15 +520,19 @@ class CapDetector:
             # Resized pixel j covers full-resolution centres around (j + 0.5)·k − 0.5.
             pixels[k] = (cents[i] + 0.5) * (kx, ky) - 0.5
             if self.refine and max(bw * kx, bh * ky) <= _REFINE_MAX_SIDE_PX:
-                box = (max(0, math.floor(left * kx) - pad), max(0, math.floor(top * ky) - pad),
-                       min(W, math.ceil((left + bw) * kx) + pad),
-                       min(H, math.ceil((top + bh) * ky) + pad))
+                box = (
+                    max(0, math.floor(left * kx) - pad),
+                    max(0, math.floor(top * ky) - pad),
+                    min(W, math.ceil((left + bw) * kx) + pad),
+                    min(H, math.ceil((top + bh) * ky) + pad),
+                )
                 refined = self._refine(frame_bgr, k, box)
                 if refined is not None:
                     pixels[k] = refined
-            region = (cc[top:top + bh, left:left + bw] == i).astype(np.uint8)
-            conf[k] = (min(1.0, counts[k] / self.confident_pixels)
-                       * min(1.0, _axis_ratio(region) / _ROUND_AXIS_RATIO))
+            region = (cc[top : top + bh, left : left + bw] == i).astype(np.uint8)
+            conf[k] = min(1.0, counts[k] / self.confident_pixels) * min(
+                1.0, _axis_ratio(region) / _ROUND_AXIS_RATIO
+            )
         return CapObservations(pixels, counts, conf, ~np.isnan(pixels[:, 0]))
 
     __call__ = detect
@@ -499,16 +560,29 @@ def label_image(frame_bgr: np.ndarray, lut: ColorLUT) -> np.ndarray:
     return CapDetector(lut)._label(frame_bgr)
 
 
-def detect_caps(frame_bgr: np.ndarray, lut: ColorLUT, *, scale: float = 0.5,
-                erode_px: int = 1, min_pixels: int = 24, confident_pixels: int = 200,
-                refine: bool = True) -> CapObservations:
+def detect_caps(
+    frame_bgr: np.ndarray,
+    lut: ColorLUT,
+    *,
+    scale: float = 0.5,
+    erode_px: int = 1,
+    min_pixels: int = 24,
+    confident_pixels: int = 200,
+    refine: bool = True,
+) -> CapObservations:
     """Every cap's image position in one frame (thesis §4.1, eq. 4.1).
 
     A one-call form of ``CapDetector(lut, ...).detect(frame_bgr)``; the parameters are
     ``CapDetector``'s. Build the detector once when processing a stream.
     """
-    return CapDetector(lut, scale=scale, erode_px=erode_px, min_pixels=min_pixels,
-                       confident_pixels=confident_pixels, refine=refine).detect(frame_bgr)
+    return CapDetector(
+        lut,
+        scale=scale,
+        erode_px=erode_px,
+        min_pixels=min_pixels,
+        confident_pixels=confident_pixels,
+        refine=refine,
+    ).detect(frame_bgr)
 
 
 # --------------------------------------------------------------------------- learned colours
@@ -573,8 +647,9 @@ class ColorGaussian:
         if m.shape != (2,) or not np.all(np.isfinite(m)):
             raise InputError(f"mean must be two finite numbers, got shape {m.shape}")
         if c.shape != (2, 2) or not np.all(np.isfinite(c)):
-            raise InputError(f"covariance must be a 2x2 matrix of finite numbers, got "
-                             f"shape {c.shape}")
+            raise InputError(
+                f"covariance must be a 2x2 matrix of finite numbers, got shape {c.shape}"
+            )
         if abs(c[0, 1] - c[1, 0]) > 1e-9 * max(1.0, float(np.abs(c).max())):
             raise InputError(f"covariance must be symmetric, got {c.tolist()}")
         c[1, 0] = c[0, 1]
@@ -592,8 +667,11 @@ class ColorGaussian:
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
         """Log of the normal density at (..., 2) points, (...)."""
-        return (-0.5 * self.mahalanobis2(x) - 0.5 * math.log(np.linalg.det(self.covariance))
-                - math.log(2.0 * math.pi))
+        return (
+            -0.5 * self.mahalanobis2(x)
+            - 0.5 * math.log(np.linalg.det(self.covariance))
+            - math.log(2.0 * math.pi)
+        )
 
 
 @dataclass(frozen=True)
@@ -624,16 +702,18 @@ class ColorModel:
 
     def __post_init__(self) -> None:
         if self.space not in COLOR_SPACES:
-            raise InputError(f"unknown colour space {self.space!r}; choose from "
-                             f"{', '.join(COLOR_SPACES)}")
+            raise InputError(
+                f"unknown colour space {self.space!r}; choose from {', '.join(COLOR_SPACES)}"
+            )
         if not 1 <= len(self.caps) <= 255:
             raise InputError(f"a colour model needs 1 to 255 cap classes, got {len(self.caps)}")
         if len(self.background) < 1:
             raise InputError("a colour model needs at least one background component")
         t = np.array(self.thresholds, dtype=np.float64)
         if t.shape != (len(self.caps),) or not np.all(np.isfinite(t)) or np.any(t <= 0):
-            raise InputError(f"thresholds must be {len(self.caps)} positive numbers, got "
-                             f"{t.tolist()}")
+            raise InputError(
+                f"thresholds must be {len(self.caps)} positive numbers, got {t.tolist()}"
+            )
         t.setflags(write=False)
         object.__setattr__(self, "thresholds", t)
         object.__setattr__(self, "caps", tuple(self.caps))

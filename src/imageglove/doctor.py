@@ -163,8 +163,9 @@ def _plain(value: Any) -> Any:
         return round(value, 4) if math.isfinite(value) else None
     if value is None or isinstance(value, (bool, int, str)):
         return value
-    raise TypeError(f"measured values must be numbers, strings, lists or dicts, got "
-                    f"{type(value).__name__}")
+    raise TypeError(
+        f"measured values must be numbers, strings, lists or dicts, got {type(value).__name__}"
+    )
 
 
 @dataclass(frozen=True)
@@ -199,8 +200,13 @@ class Check:
         return f"{text} — {self.advice}" if self.advice else text
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "status": self.status.value, "message": self.message,
-                "advice": self.advice, "measured": dict(self.measured)}
+        return {
+            "name": self.name,
+            "status": self.status.value,
+            "message": self.message,
+            "advice": self.advice,
+            "measured": dict(self.measured),
+        }
 
 
 @dataclass(frozen=True)
@@ -233,21 +239,29 @@ class Diagnosis:
         fails = [c.name for c in self.checks if c.status is Status.FAIL]
         warns = [c.name for c in self.checks if c.status is Status.WARN]
         if fails:
-            return (f"not ready — {len(fails)} failed ({', '.join(fails)})"
-                    + (f", {len(warns)} warning{'s' if len(warns) != 1 else ''}"
-                       if warns else "") + "; fix the FAIL lines first, then run the doctor "
-                    "again")
+            return (
+                f"not ready — {len(fails)} failed ({', '.join(fails)})"
+                + (f", {len(warns)} warning{'s' if len(warns) != 1 else ''}" if warns else "")
+                + "; fix the FAIL lines first, then run the doctor "
+                "again"
+            )
         if warns:
-            return (f"usable, {len(warns)} warning{'s' if len(warns) != 1 else ''} "
-                    f"({', '.join(warns)}); fixing them makes tracking more accurate")
+            return (
+                f"usable, {len(warns)} warning{'s' if len(warns) != 1 else ''} "
+                f"({', '.join(warns)}); fixing them makes tracking more accurate"
+            )
         return "ready to track"
 
     def lines(self) -> list[str]:
         return [c.line() for c in self.checks] + [f"verdict: {self.verdict()}"]
 
     def as_dict(self) -> dict[str, Any]:
-        return {"status": self.status.value, "exit_code": self.exit_code,
-                "verdict": self.verdict(), "checks": [c.as_dict() for c in self.checks]}
+        return {
+            "status": self.status.value,
+            "exit_code": self.exit_code,
+            "verdict": self.verdict(),
+            "checks": [c.as_dict() for c in self.checks],
+        }
 
 
 def _worst(*statuses: Status) -> Status:
@@ -264,8 +278,9 @@ def _pct(fraction: float) -> str:
 def _looks_default(camera: CameraModel) -> bool:
     """True when the intrinsics are ``default_camera``'s for this size, exactly."""
     ref = default_camera(camera.width, camera.height)
-    return (not camera.has_distortion
-            and bool(np.allclose(camera.camera_matrix, ref.camera_matrix, atol=1e-6)))
+    return not camera.has_distortion and bool(
+        np.allclose(camera.camera_matrix, ref.camera_matrix, atol=1e-6)
+    )
 
 
 def check_camera(camera: CameraModel, *, source: str | None) -> Check:
@@ -278,82 +293,135 @@ def check_camera(camera: CameraModel, *, source: str | None) -> Check:
     source : the file's path, or None when no ``--calibration`` was given
     """
     hfov = math.degrees(2.0 * math.atan2(camera.width / 2.0, camera.fx))
-    measured = {"source": source, "width_px": camera.width, "height_px": camera.height,
-                "fx_px": camera.fx, "fy_px": camera.fy, "cx_px": camera.cx,
-                "cy_px": camera.cy, "hfov_deg": hfov, "has_distortion": camera.has_distortion}
+    measured = {
+        "source": source,
+        "width_px": camera.width,
+        "height_px": camera.height,
+        "fx_px": camera.fx,
+        "fy_px": camera.fy,
+        "cx_px": camera.cx,
+        "cy_px": camera.cy,
+        "hfov_deg": hfov,
+        "has_distortion": camera.has_distortion,
+    }
     if source is None:
-        return Check("camera", Status.WARN,
-                     f"no camera file: an uncalibrated {camera.width}x{camera.height} webcam "
-                     f"(focal {camera.fx:.0f} px, {hfov:.0f}° across, no distortion) is "
-                     "assumed, so distances can be off by 10-30 %",
-                     "run 'imageglove calibrate camera' and pass --calibration camera.yaml",
-                     measured)
+        return Check(
+            "camera",
+            Status.WARN,
+            f"no camera file: an uncalibrated {camera.width}x{camera.height} webcam "
+            f"(focal {camera.fx:.0f} px, {hfov:.0f}° across, no distortion) is "
+            "assumed, so distances can be off by 10-30 %",
+            "run 'imageglove calibrate camera' and pass --calibration camera.yaml",
+            measured,
+        )
     if _looks_default(camera):
-        return Check("camera", Status.WARN,
-                     f"{source} holds the default uncalibrated camera's numbers (focal "
-                     f"{camera.fx:.0f} px, principal point at the centre, no distortion)",
-                     "run 'imageglove calibrate camera' for this webcam", measured)
+        return Check(
+            "camera",
+            Status.WARN,
+            f"{source} holds the default uncalibrated camera's numbers (focal "
+            f"{camera.fx:.0f} px, principal point at the centre, no distortion)",
+            "run 'imageglove calibrate camera' for this webcam",
+            measured,
+        )
     problems = []
     if not camera.has_distortion:
         problems.append("its distortion coefficients are all zero (a real lens has some)")
     if abs(camera.fx - camera.fy) > 0.05 * camera.fx:
-        problems.append(f"fx {camera.fx:.0f} px and fy {camera.fy:.0f} px differ by more "
-                        "than 5 % (webcam pixels are square)")
+        problems.append(
+            f"fx {camera.fx:.0f} px and fy {camera.fy:.0f} px differ by more "
+            "than 5 % (webcam pixels are square)"
+        )
     if not 30.0 <= hfov <= 120.0:
-        problems.append(f"its focal length gives a {hfov:.0f}° field of view, outside a "
-                        "webcam's 30-120°")
-    off = max(abs(camera.cx - (camera.width - 1) / 2.0) / camera.width,
-              abs(camera.cy - (camera.height - 1) / 2.0) / camera.height)
+        problems.append(
+            f"its focal length gives a {hfov:.0f}° field of view, outside a webcam's 30-120°"
+        )
+    off = max(
+        abs(camera.cx - (camera.width - 1) / 2.0) / camera.width,
+        abs(camera.cy - (camera.height - 1) / 2.0) / camera.height,
+    )
     measured["principal_point_offset_fraction"] = off
     if off > 0.15:
-        problems.append(f"its principal point is {_pct(off)} of the image away from the "
-                        "centre")
+        problems.append(f"its principal point is {_pct(off)} of the image away from the centre")
     if problems:
-        return Check("camera", Status.WARN,
-                     f"{source} loads ({camera.width}x{camera.height}, focal "
-                     f"{camera.fx:.0f} px) but may not be a good calibration: "
-                     + "; ".join(problems),
-                     "run 'imageglove calibrate camera' again with more board views", measured)
-    return Check("camera", Status.OK,
-                 f"{source}: calibrated {camera.width}x{camera.height}, focal "
-                 f"{camera.fx:.0f} px ({hfov:.0f}° across), with lens distortion", "",
-                 measured)
+        return Check(
+            "camera",
+            Status.WARN,
+            f"{source} loads ({camera.width}x{camera.height}, focal "
+            f"{camera.fx:.0f} px) but may not be a good calibration: " + "; ".join(problems),
+            "run 'imageglove calibrate camera' again with more board views",
+            measured,
+        )
+    return Check(
+        "camera",
+        Status.OK,
+        f"{source}: calibrated {camera.width}x{camera.height}, focal "
+        f"{camera.fx:.0f} px ({hfov:.0f}° across), with lens distortion",
+        "",
+        measured,
+    )
 
 
-def check_resolution(camera: CameraModel, width_px: int, height_px: int, *,
-                     source: str | None) -> Check:
+def check_resolution(
+    camera: CameraModel, width_px: int, height_px: int, *, source: str | None
+) -> Check:
     """Whether the camera file is for the frames' size."""
-    measured = {"camera_width_px": camera.width, "camera_height_px": camera.height,
-                "frame_width_px": int(width_px), "frame_height_px": int(height_px)}
+    measured = {
+        "camera_width_px": camera.width,
+        "camera_height_px": camera.height,
+        "frame_width_px": int(width_px),
+        "frame_height_px": int(height_px),
+    }
     if (camera.width, camera.height) == (width_px, height_px):
         what = "the camera file" if source else "the assumed default camera"
-        return Check("resolution", Status.OK,
-                     f"frames are {width_px}x{height_px}, as {what} expects", "", measured)
-    return Check("resolution", Status.FAIL,
-                 f"the camera file is for {camera.width}x{camera.height} but the frames are "
-                 f"{width_px}x{height_px}; the checks below assume an uncalibrated camera",
-                 f"set the webcam to {camera.width}x{camera.height}, or calibrate it at "
-                 f"{width_px}x{height_px} ('imageglove calibrate camera') and pass that file",
-                 measured)
+        return Check(
+            "resolution",
+            Status.OK,
+            f"frames are {width_px}x{height_px}, as {what} expects",
+            "",
+            measured,
+        )
+    return Check(
+        "resolution",
+        Status.FAIL,
+        f"the camera file is for {camera.width}x{camera.height} but the frames are "
+        f"{width_px}x{height_px}; the checks below assume an uncalibrated camera",
+        f"set the webcam to {camera.width}x{camera.height}, or calibrate it at "
+        f"{width_px}x{height_px} ('imageglove calibrate camera') and pass that file",
+        measured,
+    )
 
 
 def check_glove(glove: GloveProfile, *, source: str | None) -> Check:
     """The glove profile: loaded, or the default assumed."""
     m = glove.marker
-    measured = {"source": source, "hand": glove.handedness,
-                "hand_length_mm": glove.hand_length_mm, "marker_dictionary": m.dictionary,
-                "marker_id": m.marker_id, "marker_size_mm": m.size_mm}
+    measured = {
+        "source": source,
+        "hand": glove.handedness,
+        "hand_length_mm": glove.hand_length_mm,
+        "marker_dictionary": m.dictionary,
+        "marker_id": m.marker_id,
+        "marker_size_mm": m.size_mm,
+    }
     if source is None:
-        return Check("glove", Status.WARN,
-                     f"no glove profile: the default {glove.handedness} hand of "
-                     f"{glove.hand_length_mm:g} mm with marker {m.dictionary} id "
-                     f"{m.marker_id} ({m.size_mm:g} mm) is assumed",
-                     "run 'imageglove glove init --hand right|left --hand-length-mm <yours> "
-                     "--out glove.toml', then 'imageglove calibrate hand', and pass "
-                     "--glove glove.toml", measured)
-    return Check("glove", Status.OK,
-                 f"{source}: {glove.handedness} hand, {glove.hand_length_mm:g} mm, marker "
-                 f"{m.dictionary} id {m.marker_id} ({m.size_mm:g} mm)", "", measured)
+        return Check(
+            "glove",
+            Status.WARN,
+            f"no glove profile: the default {glove.handedness} hand of "
+            f"{glove.hand_length_mm:g} mm with marker {m.dictionary} id "
+            f"{m.marker_id} ({m.size_mm:g} mm) is assumed",
+            "run 'imageglove glove init --hand right|left --hand-length-mm <yours> "
+            "--out glove.toml', then 'imageglove calibrate hand', and pass "
+            "--glove glove.toml",
+            measured,
+        )
+    return Check(
+        "glove",
+        Status.OK,
+        f"{source}: {glove.handedness} hand, {glove.hand_length_mm:g} mm, marker "
+        f"{m.dictionary} id {m.marker_id} ({m.size_mm:g} mm)",
+        "",
+        measured,
+    )
 
 
 def check_marker_spec(spec: MarkerSpec, glove: GloveProfile, camera: CameraModel) -> Check:
@@ -362,29 +430,47 @@ def check_marker_spec(spec: MarkerSpec, glove: GloveProfile, camera: CameraModel
     side_px = camera.fx * spec.size_mm / NOMINAL_DISTANCE_MM
     paper_mm = spec.size_mm * (1.0 + 2.0 * (PAPER_RING[1] - 0.5))
     palm_w = float(glove.palm_size_mm[0])
-    measured = {"dictionary": spec.dictionary, "marker_id": spec.marker_id,
-                "size_mm": spec.size_mm, "cells_per_side": cells,
-                "side_px_at_450_mm": side_px, "px_per_cell_at_450_mm": side_px / cells,
-                "palm_width_mm": palm_w}
+    measured = {
+        "dictionary": spec.dictionary,
+        "marker_id": spec.marker_id,
+        "size_mm": spec.size_mm,
+        "cells_per_side": cells,
+        "side_px_at_450_mm": side_px,
+        "px_per_cell_at_450_mm": side_px / cells,
+        "palm_width_mm": palm_w,
+    }
     problems, advice = [], []
     if side_px / cells < MARKER_WARN_PX_PER_CELL:
         far = camera.fx * spec.size_mm / (MARKER_WARN_PX_PER_CELL * cells)
-        problems.append(f"at {NOMINAL_DISTANCE_MM:.0f} mm it is only {side_px:.0f} px wide "
-                        f"({side_px / cells:.1f} px a cell; good pose needs "
-                        f"{MARKER_WARN_PX_PER_CELL:g}, i.e. within {far:.0f} mm)")
+        problems.append(
+            f"at {NOMINAL_DISTANCE_MM:.0f} mm it is only {side_px:.0f} px wide "
+            f"({side_px / cells:.1f} px a cell; good pose needs "
+            f"{MARKER_WARN_PX_PER_CELL:g}, i.e. within {far:.0f} mm)"
+        )
         advice.append("print it larger or choose a dictionary with fewer cells (DICT_4X4_50)")
     if paper_mm > palm_w:
-        problems.append(f"with its white border ({paper_mm:.0f} mm) it is wider than the "
-                        f"palm ({palm_w:.0f} mm) and will bend round it")
+        problems.append(
+            f"with its white border ({paper_mm:.0f} mm) it is wider than the "
+            f"palm ({palm_w:.0f} mm) and will bend round it"
+        )
         advice.append(f"print it smaller (at most {palm_w / (paper_mm / spec.size_mm):.0f} mm)")
     if problems:
-        return Check("marker spec", Status.WARN, f"{spec.dictionary} id {spec.marker_id}, "
-                     f"{spec.size_mm:g} mm: " + "; ".join(problems), "; ".join(advice),
-                     measured)
-    return Check("marker spec", Status.OK,
-                 f"{spec.dictionary} id {spec.marker_id}, {spec.size_mm:g} mm: "
-                 f"{side_px:.0f} px wide at {NOMINAL_DISTANCE_MM:.0f} mm with this camera "
-                 f"({side_px / cells:.1f} px a cell), fits the palm", "", measured)
+        return Check(
+            "marker spec",
+            Status.WARN,
+            f"{spec.dictionary} id {spec.marker_id}, {spec.size_mm:g} mm: " + "; ".join(problems),
+            "; ".join(advice),
+            measured,
+        )
+    return Check(
+        "marker spec",
+        Status.OK,
+        f"{spec.dictionary} id {spec.marker_id}, {spec.size_mm:g} mm: "
+        f"{side_px:.0f} px wide at {NOMINAL_DISTANCE_MM:.0f} mm with this camera "
+        f"({side_px / cells:.1f} px a cell), fits the palm",
+        "",
+        measured,
+    )
 
 
 def learned_color_model(glove: GloveProfile) -> ColorModel | None:
@@ -394,23 +480,39 @@ def learned_color_model(glove: GloveProfile) -> ColorModel | None:
 
 def check_cap_colors(glove: GloveProfile) -> Check:
     """Whether the cap colours were measured on this glove or are the printed defaults."""
-    hexes = {n: "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb))
-             for n, rgb in zip(DIGITS, glove.cap_colors_rgb, strict=True)}
+    hexes = {
+        n: "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb))
+        for n, rgb in zip(DIGITS, glove.cap_colors_rgb, strict=True)
+    }
     measured: dict[str, Any] = {"cap_colors": hexes}
     model = learned_color_model(glove)
     measured["learned_model"] = model is not None
     if model is not None:
-        return Check("cap colours", Status.OK,
-                     "the profile holds a learned colour model of the caps", "", measured)
+        return Check(
+            "cap colours",
+            Status.OK,
+            "the profile holds a learned colour model of the caps",
+            "",
+            measured,
+        )
     if hexes == {n: THESIS_CAP_COLORS[n].lower() for n in DIGITS}:
-        return Check("cap colours", Status.WARN,
-                     "the cap colours are the kit's nominal ones, not measured on your glove "
-                     "under your light",
-                     "run 'imageglove calibrate colors' with the gloved hand in view",
-                     measured)
-    return Check("cap colours", Status.OK,
-                 "the cap colours were set for this glove (" + ", ".join(
-                     f"{n} {h}" for n, h in hexes.items()) + ")", "", measured)
+        return Check(
+            "cap colours",
+            Status.WARN,
+            "the cap colours are the kit's nominal ones, not measured on your glove "
+            "under your light",
+            "run 'imageglove calibrate colors' with the gloved hand in view",
+            measured,
+        )
+    return Check(
+        "cap colours",
+        Status.OK,
+        "the cap colours were set for this glove ("
+        + ", ".join(f"{n} {h}" for n, h in hexes.items())
+        + ")",
+        "",
+        measured,
+    )
 
 
 def check_hand(glove: GloveProfile) -> Check:
@@ -423,40 +525,60 @@ def check_hand(glove: GloveProfile) -> Check:
     is_ratio = bool(np.allclose(lengths, ref_lengths, atol=0.01))
     measured = {"hand_length_mm": L, "links_are_default_ratios": is_ratio}
     if abs(L - DEFAULT_HAND_LENGTH_MM) < 1e-6:
-        return Check("hand", Status.WARN,
-                     f"the hand length is the default {L:g} mm"
-                     + (" and the links are the textbook ratios of it" if is_ratio else ""),
-                     "measure from the wrist crease to the tip of the middle finger, set it "
-                     "with 'imageglove glove init --hand-length-mm', then run "
-                     "'imageglove calibrate hand'", measured)
+        return Check(
+            "hand",
+            Status.WARN,
+            f"the hand length is the default {L:g} mm"
+            + (" and the links are the textbook ratios of it" if is_ratio else ""),
+            "measure from the wrist crease to the tip of the middle finger, set it "
+            "with 'imageglove glove init --hand-length-mm', then run "
+            "'imageglove calibrate hand'",
+            measured,
+        )
     if is_ratio:
-        return Check("hand", Status.WARN,
-                     f"hand length {L:g} mm, but the link lengths are the textbook ratios "
-                     "of it, not fitted to this hand",
-                     "run 'imageglove calibrate hand' with a short recording", measured)
-    return Check("hand", Status.OK, f"hand length {L:g} mm with fitted link lengths", "",
-                 measured)
+        return Check(
+            "hand",
+            Status.WARN,
+            f"hand length {L:g} mm, but the link lengths are the textbook ratios "
+            "of it, not fitted to this hand",
+            "run 'imageglove calibrate hand' with a short recording",
+            measured,
+        )
+    return Check("hand", Status.OK, f"hand length {L:g} mm with fitted link lengths", "", measured)
 
 
 def check_frame(image_bgr: np.ndarray, *, where: str) -> Check:
     """The frame decoded; its size."""
     h, w = image_bgr.shape[:2]
-    return Check("frame", Status.OK, f"{where}: {w}x{h} colour image", "",
-                 {"where": where, "width_px": w, "height_px": h})
+    return Check(
+        "frame",
+        Status.OK,
+        f"{where}: {w}x{h} colour image",
+        "",
+        {"where": where, "width_px": w, "height_px": h},
+    )
 
 
 def camera_unavailable(index: int | str, reason: str) -> Check:
     """The FAIL of a live camera that cannot be opened or gives no frame."""
-    return Check("live", Status.FAIL, f"no camera {index}: {reason}",
-                 "check it is plugged in and not used by another program, or try another "
-                 "index (--camera 1); or record a video and pass it instead",
-                 {"index": index})
+    return Check(
+        "live",
+        Status.FAIL,
+        f"no camera {index}: {reason}",
+        "check it is plugged in and not used by another program, or try another "
+        "index (--camera 1); or record a video and pass it instead",
+        {"index": index},
+    )
 
 
 def no_frames() -> Check:
-    return Check("frame", Status.WARN, "no frame given: only the files were checked",
-                 "pass an image, a video or an image folder, or --camera 0, with the gloved "
-                 "hand held open in front of the camera")
+    return Check(
+        "frame",
+        Status.WARN,
+        "no frame given: only the files were checked",
+        "pass an image, a video or an image folder, or --camera 0, with the gloved "
+        "hand held open in front of the camera",
+    )
 
 
 # --------------------------------------------------------------------------- lighting
@@ -499,62 +621,93 @@ def estimate_noise_sigma(image_bgr: np.ndarray) -> float:
 
 def measure_lighting(image_bgr: np.ndarray) -> Lighting:
     gray = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
-    return Lighting(mean_luma=float(gray.mean()),
-                    clipped_fraction=float(np.mean(image_bgr.max(axis=2) >= CLIPPED_LEVEL)),
-                    crushed_fraction=float(np.mean(gray <= CRUSHED_LUMA)),
-                    noise_sigma=estimate_noise_sigma(image_bgr))
+    return Lighting(
+        mean_luma=float(gray.mean()),
+        clipped_fraction=float(np.mean(image_bgr.max(axis=2) >= CLIPPED_LEVEL)),
+        crushed_fraction=float(np.mean(gray <= CRUSHED_LUMA)),
+        noise_sigma=estimate_noise_sigma(image_bgr),
+    )
 
 
 def check_lighting(lighting: Lighting) -> Check:
     """Exposure: the mean brightness and how much of the frame is clipped or crushed."""
     L = lighting
-    measured = {"mean_luma": L.mean_luma, "clipped_fraction": L.clipped_fraction,
-                "crushed_fraction": L.crushed_fraction}
+    measured = {
+        "mean_luma": L.mean_luma,
+        "clipped_fraction": L.clipped_fraction,
+        "crushed_fraction": L.crushed_fraction,
+    }
     findings: list[tuple[Status, str, str]] = []
     if L.mean_luma < DARK_WARN_LUMA:
-        findings.append((Status.FAIL if L.mean_luma < DARK_FAIL_LUMA else Status.WARN,
-                         f"the image is dark (mean brightness {L.mean_luma:.0f} of 255)",
-                         "add light on the hand (a desk lamp beside the camera) or raise the "
-                         "camera's exposure"))
+        findings.append(
+            (
+                Status.FAIL if L.mean_luma < DARK_FAIL_LUMA else Status.WARN,
+                f"the image is dark (mean brightness {L.mean_luma:.0f} of 255)",
+                "add light on the hand (a desk lamp beside the camera) or raise the "
+                "camera's exposure",
+            )
+        )
     if L.clipped_fraction >= CLIPPED_WARN_FRACTION:
-        findings.append((Status.FAIL if L.clipped_fraction >= CLIPPED_FAIL_FRACTION
-                         else Status.WARN,
-                         f"{_pct(L.clipped_fraction)} of the image is clipped white",
-                         "turn the light away from the camera, lower the exposure or move "
-                         "out of direct sunlight"))
+        findings.append(
+            (
+                Status.FAIL if L.clipped_fraction >= CLIPPED_FAIL_FRACTION else Status.WARN,
+                f"{_pct(L.clipped_fraction)} of the image is clipped white",
+                "turn the light away from the camera, lower the exposure or move "
+                "out of direct sunlight",
+            )
+        )
     if L.crushed_fraction >= CRUSHED_WARN_FRACTION:
-        findings.append((Status.FAIL if L.crushed_fraction >= CRUSHED_FAIL_FRACTION
-                         else Status.WARN,
-                         f"{_pct(L.crushed_fraction)} of the image is crushed black",
-                         "" if L.mean_luma < DARK_WARN_LUMA
-                         else "light the hand and the background more evenly"))
+        findings.append(
+            (
+                Status.FAIL if L.crushed_fraction >= CRUSHED_FAIL_FRACTION else Status.WARN,
+                f"{_pct(L.crushed_fraction)} of the image is crushed black",
+                ""
+                if L.mean_luma < DARK_WARN_LUMA
+                else "light the hand and the background more evenly",
+            )
+        )
     if not findings:
-        return Check("lighting", Status.OK,
-                     f"mean brightness {L.mean_luma:.0f} of 255, "
-                     f"{_pct(L.clipped_fraction)} clipped white, "
-                     f"{_pct(L.crushed_fraction)} crushed black", "", measured)
+        return Check(
+            "lighting",
+            Status.OK,
+            f"mean brightness {L.mean_luma:.0f} of 255, "
+            f"{_pct(L.clipped_fraction)} clipped white, "
+            f"{_pct(L.crushed_fraction)} crushed black",
+            "",
+            measured,
+        )
     findings.sort(key=lambda f: -_RANK[f[0]])
     advice = []
     for f in findings:
         if f[2] and f[2] not in advice:
             advice.append(f[2])
-    return Check("lighting", _worst(*(f[0] for f in findings)),
-                 "; ".join(f[1] for f in findings), "; ".join(advice), measured)
+    return Check(
+        "lighting",
+        _worst(*(f[0] for f in findings)),
+        "; ".join(f[1] for f in findings),
+        "; ".join(advice),
+        measured,
+    )
 
 
 def check_noise(lighting: Lighting) -> Check:
     s = lighting.noise_sigma
     measured = {"noise_sigma": s}
     if s >= NOISE_WARN_SIGMA:
-        return Check("noise", Status.WARN,
-                     f"the image is grainy (noise about {s:.1f} grey levels): the camera is "
-                     "boosting its gain in dim light, and the pose will jitter",
-                     "add light so the camera lowers its gain", measured)
+        return Check(
+            "noise",
+            Status.WARN,
+            f"the image is grainy (noise about {s:.1f} grey levels): the camera is "
+            "boosting its gain in dim light, and the pose will jitter",
+            "add light so the camera lowers its gain",
+            measured,
+        )
     return Check("noise", Status.OK, f"sensor noise about {s:.1f} grey levels", "", measured)
 
 
-def paper_color_bgr(image_bgr: np.ndarray, pose: MarkerPose, spec: MarkerSpec,
-                    camera: CameraModel) -> np.ndarray | None:
+def paper_color_bgr(
+    image_bgr: np.ndarray, pose: MarkerPose, spec: MarkerSpec, camera: CameraModel
+) -> np.ndarray | None:
     """Median BGR of the white paper round the marker (``PAPER_RING``); None when too
     little of it is in view or all three channels are clipped.
 
@@ -588,8 +741,9 @@ def _hue_deg(rgb: np.ndarray) -> np.ndarray:
     mx, mn = c.max(axis=1), c.min(axis=1)
     d = np.where(mx > mn, mx - mn, 1.0)
     r, g, b = c[:, 0], c[:, 1], c[:, 2]
-    h = np.where(mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0,
-                                                      (r - g) / d + 4.0))
+    h = np.where(
+        mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0, (r - g) / d + 4.0)
+    )
     return (60.0 * h) % 360.0
 
 
@@ -602,11 +756,14 @@ def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check
     """The colour of the light, read off the marker's white paper, and how far it moves
     the caps' hues (each cap's reference colour times the paper's channel gains)."""
     if paper_bgr is None:
-        return Check("colour cast", Status.WARN,
-                     "cannot read the light's colour: the marker's white paper is not in "
-                     "view or is clipped white",
-                     "show the whole marker and its white border; lower the exposure if the "
-                     "paper is pure white")
+        return Check(
+            "colour cast",
+            Status.WARN,
+            "cannot read the light's colour: the marker's white paper is not in "
+            "view or is clipped white",
+            "show the whole marker and its white border; lower the exposure if the "
+            "paper is pure white",
+        )
     rgb = np.asarray(paper_bgr, dtype=np.float64)[::-1]
     gains = rgb / max(float(rgb.mean()), 1e-6)
     ratio = rgb / max(float(rgb.max()), 1e-6)
@@ -614,8 +771,11 @@ def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check
     shifted = np.minimum(ref * gains, 255.0)
     shifts = _hue_gap(_hue_deg(shifted), _hue_deg(ref))
     worst = int(np.argmax(shifts))
-    measured = {"paper_rgb": rgb, "paper_ratio_rgb": ratio,
-                "cap_hue_shift_deg": dict(zip(DIGITS, shifts, strict=True))}
+    measured = {
+        "paper_rgb": rgb,
+        "paper_ratio_rgb": ratio,
+        "cap_hue_shift_deg": dict(zip(DIGITS, shifts, strict=True)),
+    }
     tint = _tint_name(gains)
     clipped = bool(np.any(rgb >= CLIPPED_LEVEL))
     measured["paper_clipped"] = clipped
@@ -623,18 +783,27 @@ def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check
     if clipped:
         ratio_text += ", a channel clipped, so at least this"
     if shifts[worst] < CAST_WARN_HUE_DEG:
-        return Check("colour cast", Status.OK,
-                     f"the marker's white paper reads neutral ({ratio_text}); cap hues move "
-                     f"at most {shifts[worst]:.0f}°", "", measured)
+        return Check(
+            "colour cast",
+            Status.OK,
+            f"the marker's white paper reads neutral ({ratio_text}); cap hues move "
+            f"at most {shifts[worst]:.0f}°",
+            "",
+            measured,
+        )
     status = Status.FAIL if shifts[worst] >= CAST_FAIL_HUE_DEG else Status.WARN
     calibrated = learned_color_model(glove) is not None
-    return Check("colour cast", Status.WARN if calibrated else status,
-                 f"the marker's white paper looks {tint} ({ratio_text}): that light moves "
-                 f"the {DIGITS[worst]} cap's hue by {shifts[worst]:.0f}° (the colour table "
-                 f"allows {_HUE_TOL_DEG:g}°)",
-                 "set the webcam's white balance for this light (or lock it on a white "
-                 "sheet), or use daylight-white lamps; then run 'imageglove calibrate colors' "
-                 "under the same light", measured)
+    return Check(
+        "colour cast",
+        Status.WARN if calibrated else status,
+        f"the marker's white paper looks {tint} ({ratio_text}): that light moves "
+        f"the {DIGITS[worst]} cap's hue by {shifts[worst]:.0f}° (the colour table "
+        f"allows {_HUE_TOL_DEG:g}°)",
+        "set the webcam's white balance for this light (or lock it on a white "
+        "sheet), or use daylight-white lamps; then run 'imageglove calibrate colors' "
+        "under the same light",
+        measured,
+    )
 
 
 def _tint_name(gains_rgb: np.ndarray) -> str:
@@ -722,8 +891,14 @@ def marker_tilt_deg(pose: MarkerPose) -> float:
     return math.degrees(math.acos(min(1.0, abs(cos))))
 
 
-def check_marker(pose: MarkerPose | None, seen: Sequence[SeenMarker], spec: MarkerSpec,
-                 camera: CameraModel, *, gray: np.ndarray | None = None) -> Check:
+def check_marker(
+    pose: MarkerPose | None,
+    seen: Sequence[SeenMarker],
+    spec: MarkerSpec,
+    camera: CameraModel,
+    *,
+    gray: np.ndarray | None = None,
+) -> Check:
     """Found? Which dictionary and id; its size in pixels, its distance and tilt.
 
     Parameters
@@ -738,39 +913,68 @@ def check_marker(pose: MarkerPose | None, seen: Sequence[SeenMarker], spec: Mark
     want = f"{spec.dictionary} id {spec.marker_id}"
     cells = cells_per_side(spec)
     if pose is None:
-        match = [m for m in seen if m.dictionary in _family_of(spec.dictionary)
-                 and m.marker_id == spec.marker_id]
+        match = [
+            m
+            for m in seen
+            if m.dictionary in _family_of(spec.dictionary) and m.marker_id == spec.marker_id
+        ]
         measured: dict[str, Any] = {
-            "found": False, "seen": [{"dictionary": m.dictionary, "marker_id": m.marker_id,
-                                      "side_px": m.side_px} for m in seen]}
+            "found": False,
+            "seen": [
+                {"dictionary": m.dictionary, "marker_id": m.marker_id, "side_px": m.side_px}
+                for m in seen
+            ],
+        }
         if match:
-            return Check("marker", Status.FAIL,
-                         f"{want} is decoded ({match[0].side_px:.0f} px wide) but its pose "
-                         "does not fit the printed pattern: part of it is covered, bent or "
-                         "blurred", "hold the palm flat and still, with no finger over the "
-                         "marker", measured)
+            return Check(
+                "marker",
+                Status.FAIL,
+                f"{want} is decoded ({match[0].side_px:.0f} px wide) but its pose "
+                "does not fit the printed pattern: part of it is covered, bent or "
+                "blurred",
+                "hold the palm flat and still, with no finger over the marker",
+                measured,
+            )
         if seen:
             other = seen[0]
-            expects = (f"id {spec.marker_id}" if other.dictionary == spec.dictionary
-                       else want)
-            fix = (f"set id = {other.marker_id}" if other.dictionary == spec.dictionary
-                   else f'set dictionary = "{other.dictionary}" and id = {other.marker_id}')
-            return Check("marker", Status.FAIL,
-                         f"the camera sees {other.dictionary} id {other.marker_id} but your "
-                         f"profile expects {expects}",
-                         f"print the profile's marker ('imageglove kit'), or {fix} under "
-                         "[marker] in the glove profile", measured)
-        return Check("marker", Status.FAIL, f"{want} not found in the frame",
-                     "hold the palm toward the camera with the whole marker and its white "
-                     "border in the image, uncovered, flat and evenly lit; check the printed "
-                     "marker is the profile's ('imageglove kit')", measured)
+            expects = f"id {spec.marker_id}" if other.dictionary == spec.dictionary else want
+            fix = (
+                f"set id = {other.marker_id}"
+                if other.dictionary == spec.dictionary
+                else f'set dictionary = "{other.dictionary}" and id = {other.marker_id}'
+            )
+            return Check(
+                "marker",
+                Status.FAIL,
+                f"the camera sees {other.dictionary} id {other.marker_id} but your "
+                f"profile expects {expects}",
+                f"print the profile's marker ('imageglove kit'), or {fix} under "
+                "[marker] in the glove profile",
+                measured,
+            )
+        return Check(
+            "marker",
+            Status.FAIL,
+            f"{want} not found in the frame",
+            "hold the palm toward the camera with the whole marker and its white "
+            "border in the image, uncovered, flat and evenly lit; check the printed "
+            "marker is the profile's ('imageglove kit')",
+            measured,
+        )
     side = _side_px(pose.corners_px)
     dist = marker_distance_mm(pose)
     tilt = marker_tilt_deg(pose)
-    measured = {"found": True, "dictionary": spec.dictionary, "marker_id": spec.marker_id,
-                "side_px": side, "px_per_cell": side / cells, "distance_mm": dist,
-                "tilt_deg": tilt, "reprojection_error_px": pose.reprojection_error_px,
-                "source": pose.source.value}
+    measured = {
+        "found": True,
+        "dictionary": spec.dictionary,
+        "marker_id": spec.marker_id,
+        "side_px": side,
+        "px_per_cell": side / cells,
+        "distance_mm": dist,
+        "tilt_deg": tilt,
+        "reprojection_error_px": pose.reprojection_error_px,
+        "source": pose.source.value,
+    }
     if gray is not None:
         levels = print_levels(gray, marker_pattern(spec), pose.T_camera_palm, camera)
         if levels is not None:
@@ -781,19 +985,28 @@ def check_marker(pose: MarkerPose | None, seen: Sequence[SeenMarker], spec: Mark
     if per_cell < MARKER_WARN_PX_PER_CELL:
         good_mm = dist * per_cell / MARKER_WARN_PX_PER_CELL
         bigger_mm = spec.size_mm * MARKER_WARN_PX_PER_CELL / per_cell
-        problems.append((Status.FAIL if per_cell < MARKER_FAIL_PX_PER_CELL else Status.WARN,
-                         f"that is small ({per_cell:.1f} px a cell; the pose is reliable "
-                         f"from {MARKER_WARN_PX_PER_CELL:g})",
-                         f"move closer (within about {10 * math.floor(good_mm / 10):.0f} mm) "
-                         f"or print the marker larger ({math.ceil(bigger_mm):.0f} mm)"))
+        problems.append(
+            (
+                Status.FAIL if per_cell < MARKER_FAIL_PX_PER_CELL else Status.WARN,
+                f"that is small ({per_cell:.1f} px a cell; the pose is reliable "
+                f"from {MARKER_WARN_PX_PER_CELL:g})",
+                f"move closer (within about {10 * math.floor(good_mm / 10):.0f} mm) "
+                f"or print the marker larger ({math.ceil(bigger_mm):.0f} mm)",
+            )
+        )
     if tilt > TILT_WARN_DEG:
-        problems.append((Status.WARN, f"tilted {tilt:.0f}° from the camera",
-                         "turn the palm toward the camera"))
+        problems.append(
+            (Status.WARN, f"tilted {tilt:.0f}° from the camera", "turn the palm toward the camera")
+        )
     if not problems:
         return Check("marker", Status.OK, f"{head}, tilted {tilt:.0f}°", "", measured)
-    return Check("marker", _worst(*(p[0] for p in problems)),
-                 f"{head}: " + "; ".join(p[1] for p in problems),
-                 "; ".join(p[2] for p in problems), measured)
+    return Check(
+        "marker",
+        _worst(*(p[0] for p in problems)),
+        f"{head}: " + "; ".join(p[1] for p in problems),
+        "; ".join(p[2] for p in problems),
+        measured,
+    )
 
 
 def check_framing(pose: MarkerPose, glove: GloveProfile, camera: CameraModel) -> Check:
@@ -802,8 +1015,12 @@ def check_framing(pose: MarkerPose, glove: GloveProfile, camera: CameraModel) ->
     w, h = camera.width, camera.height
     margin = BORDER_MARGIN_FRACTION * min(w, h)
     c = pose.corners_px
-    gaps = {"left": float(c[:, 0].min()), "right": float(w - 1 - c[:, 0].max()),
-            "top": float(c[:, 1].min()), "bottom": float(h - 1 - c[:, 1].max())}
+    gaps = {
+        "left": float(c[:, 0].min()),
+        "right": float(w - 1 - c[:, 0].max()),
+        "top": float(c[:, 1].min()),
+        "bottom": float(h - 1 - c[:, 1].max()),
+    }
     tips_palm = glove.hand.tips_palm(np.zeros((5, 4)))
     p = tips_palm @ pose.R_camera_palm.T + pose.t_camera_palm_mm
     outside: list[str] = []
@@ -811,8 +1028,16 @@ def check_framing(pose: MarkerPose, glove: GloveProfile, camera: CameraModel) ->
     if np.all(p[:, 2] > 0):
         uv = camera.project(p)
         for name, (u, v) in zip(DIGITS, uv, strict=True):
-            where = [s for s, bad in (("left", u < 0), ("right", u > w - 1), ("top", v < 0),
-                                      ("bottom", v > h - 1)) if bad]
+            where = [
+                s
+                for s, bad in (
+                    ("left", u < 0),
+                    ("right", u > w - 1),
+                    ("top", v < 0),
+                    ("bottom", v > h - 1),
+                )
+                if bad
+            ]
             if where:
                 outside.append(name)
                 sides += [s for s in where if s not in sides]
@@ -823,16 +1048,22 @@ def check_framing(pose: MarkerPose, glove: GloveProfile, camera: CameraModel) ->
         problems.append(f"the marker is {min(gaps.values()):.0f} px from the {near[0]} edge")
         advice.append("centre the palm in the image")
     if outside:
-        problems.append(f"with the fingers straight the {', '.join(outside)} "
-                        f"fingertip{'s' if len(outside) > 1 else ''} would leave the image "
-                        f"at the {'/'.join(sides)}")
+        problems.append(
+            f"with the fingers straight the {', '.join(outside)} "
+            f"fingertip{'s' if len(outside) > 1 else ''} would leave the image "
+            f"at the {'/'.join(sides)}"
+        )
         advice.append("move the hand toward the centre or further from the camera")
     if problems:
-        return Check("framing", Status.WARN, "; ".join(problems), "; ".join(advice),
-                     measured)
-    return Check("framing", Status.OK,
-                 f"the marker is at least {min(gaps.values()):.0f} px from the border and an "
-                 "open hand fits in the image", "", measured)
+        return Check("framing", Status.WARN, "; ".join(problems), "; ".join(advice), measured)
+    return Check(
+        "framing",
+        Status.OK,
+        f"the marker is at least {min(gaps.values()):.0f} px from the border and an "
+        "open hand fits in the image",
+        "",
+        measured,
+    )
 
 
 # --------------------------------------------------------------------------- caps
@@ -844,8 +1075,9 @@ def cap_detector(glove: GloveProfile) -> CapDetector:
     return CapDetector(lut_for(glove))
 
 
-def hand_roi(pose: MarkerPose, glove: GloveProfile, camera: CameraModel
-             ) -> tuple[int, int, int, int] | None:
+def hand_roi(
+    pose: MarkerPose, glove: GloveProfile, camera: CameraModel
+) -> tuple[int, int, int, int] | None:
     """The image box (x0, y0, x1, y1), pixels, clipped to the image, that the hand can
     occupy at this palm pose (the tracker's cap search region, ``pipeline.hand_box``);
     None when part of the hand could be behind the camera or the box is out of view."""
@@ -855,18 +1087,20 @@ def hand_roi(pose: MarkerPose, glove: GloveProfile, camera: CameraModel
     return box
 
 
-def expected_cap_px(glove: GloveProfile, detector: CapDetector, distance_mm: float,
-                    camera: CameraModel) -> np.ndarray:
+def expected_cap_px(
+    glove: GloveProfile, detector: CapDetector, distance_mm: float, camera: CameraModel
+) -> np.ndarray:
     """(5,) pixels: the eroded area of each cap seen whole at ``distance_mm``: a disc of
     the cap's radius, shrunk by what the detector's erosion takes (``erode_px`` pixels of
     the resized frame)."""
     r = np.array([d.cap_radius_mm for d in glove.hand.digits]) * camera.fx / distance_mm
     eroded = np.maximum(r - detector.erode_px / detector.scale, 0.0)
-    return np.pi * eroded ** 2
+    return np.pi * eroded**2
 
 
-def _near_miss(image_bgr: np.ndarray, labels: np.ndarray, ref_rgb: np.ndarray,
-               min_pixels: int) -> tuple[str, float] | None:
+def _near_miss(
+    image_bgr: np.ndarray, labels: np.ndarray, ref_rgb: np.ndarray, min_pixels: int
+) -> tuple[str, float] | None:
     """Why a cap of colour ``ref_rgb`` may be missing: the largest region of nearby hue
     that the colour table rejects, as ("dark" | "grey" | "hue", hue offset in degrees);
     None when there is no such region of ``min_pixels``."""
@@ -877,12 +1111,21 @@ def _near_miss(image_bgr: np.ndarray, labels: np.ndarray, ref_rgb: np.ndarray,
     gap = _hue_gap(hue, _hue_deg(ref_rgb[None])[:1])
     free = labels == 0
     kinds = {
-        "dark": free & (gap <= _HUE_TOL_DEG) & (val >= NEAR_MISS_MIN_VALUE)
-        & (val < _MIN_VALUE) & (sat >= NEAR_MISS_MIN_SATURATION),
-        "grey": free & (gap <= _HUE_TOL_DEG) & (val >= _MIN_VALUE)
-        & (sat >= NEAR_MISS_MIN_SATURATION) & (sat < _MIN_SATURATION),
-        "hue": free & (gap > _HUE_TOL_DEG) & (gap <= NEAR_MISS_HUE_DEG)
-        & (val >= _MIN_VALUE) & (sat >= _MIN_SATURATION),
+        "dark": free
+        & (gap <= _HUE_TOL_DEG)
+        & (val >= NEAR_MISS_MIN_VALUE)
+        & (val < _MIN_VALUE)
+        & (sat >= NEAR_MISS_MIN_SATURATION),
+        "grey": free
+        & (gap <= _HUE_TOL_DEG)
+        & (val >= _MIN_VALUE)
+        & (sat >= NEAR_MISS_MIN_SATURATION)
+        & (sat < _MIN_SATURATION),
+        "hue": free
+        & (gap > _HUE_TOL_DEG)
+        & (gap <= NEAR_MISS_HUE_DEG)
+        & (val >= _MIN_VALUE)
+        & (sat >= _MIN_SATURATION),
     }
     kernel = np.ones((3, 3), np.uint8)
     best: tuple[int, str, float] | None = None
@@ -898,27 +1141,43 @@ def _near_miss(image_bgr: np.ndarray, labels: np.ndarray, ref_rgb: np.ndarray,
     return None if best is None else (best[1], best[2])
 
 
-def check_caps(image_bgr: np.ndarray, glove: GloveProfile, camera: CameraModel,
-               detector: CapDetector, obs: CapObservations, *,
-               roi: tuple[int, int, int, int] | None, distance_mm: float | None) -> Check:
+def check_caps(
+    image_bgr: np.ndarray,
+    glove: GloveProfile,
+    camera: CameraModel,
+    detector: CapDetector,
+    obs: CapObservations,
+    *,
+    roi: tuple[int, int, int, int] | None,
+    distance_mm: float | None,
+) -> Check:
     """Which of the five caps are seen (the tracker's detector, inside the hand's region
     when the palm's pose is known), their sizes, and why the others may be missing."""
     counts = {n: int(c) for n, c in zip(DIGITS, obs.pixel_counts, strict=True)}
     seen = [n for n, s in zip(DIGITS, obs.seen, strict=True) if s]
     missing = [n for n in DIGITS if n not in seen]
-    measured: dict[str, Any] = {"seen": seen, "missing": missing, "area_px": counts,
-                                "searched": "hand region" if roi else "whole frame"}
+    measured: dict[str, Any] = {
+        "seen": seen,
+        "missing": missing,
+        "area_px": counts,
+        "searched": "hand region" if roi else "whole frame",
+    }
     small: list[str] = []
     large: list[str] = []
     if distance_mm is not None:
         expected = expected_cap_px(glove, detector, distance_mm, camera)
         measured["expected_area_px"] = dict(zip(DIGITS, expected, strict=True))
-        small = [n for i, n in enumerate(DIGITS)
-                 if obs.seen[i] and counts[n] < CAP_SMALL_RATIO * expected[i]]
-        large = [n for i, n in enumerate(DIGITS)
-                 if obs.seen[i] and counts[n] > CAP_LARGE_RATIO * expected[i]]
-    tiny = [n for i, n in enumerate(DIGITS)
-            if obs.seen[i] and counts[n] < 2 * detector.min_pixels]
+        small = [
+            n
+            for i, n in enumerate(DIGITS)
+            if obs.seen[i] and counts[n] < CAP_SMALL_RATIO * expected[i]
+        ]
+        large = [
+            n
+            for i, n in enumerate(DIGITS)
+            if obs.seen[i] and counts[n] > CAP_LARGE_RATIO * expected[i]
+        ]
+    tiny = [n for i, n in enumerate(DIGITS) if obs.seen[i] and counts[n] < 2 * detector.min_pixels]
     advice: list[str] = []
     reasons: dict[str, str] = {}
     if missing:
@@ -929,8 +1188,10 @@ def check_caps(image_bgr: np.ndarray, glove: GloveProfile, camera: CameraModel,
             if n not in missing:
                 continue
             if obs.pixel_counts[i] > 0:
-                reasons[n] = (f"only {int(obs.pixel_counts[i])} px, under the detector's "
-                              f"{detector.min_pixels}")
+                reasons[n] = (
+                    f"only {int(obs.pixel_counts[i])} px, under the detector's "
+                    f"{detector.min_pixels}"
+                )
                 continue
             found = _near_miss(crop, labels, glove.cap_colors_rgb[i], detector.min_pixels)
             if found is None:
@@ -949,31 +1210,39 @@ def check_caps(image_bgr: np.ndarray, glove: GloveProfile, camera: CameraModel,
         if any(r in ("too dark", "washed out") for r in reasons.values()):
             advice.append("fix the lighting (see the lighting line)")
         if any(r.startswith("colour") for r in reasons.values()):
-            advice.append("run 'imageglove calibrate colors' so the profile has your caps' "
-                          "colours")
+            advice.append("run 'imageglove calibrate colors' so the profile has your caps' colours")
         elif any(r == "not in view" for r in reasons.values()):
-            advice.append("if they are in view, their colours do not match the profile: run "
-                          "'imageglove calibrate colors'")
+            advice.append(
+                "if they are in view, their colours do not match the profile: run "
+                "'imageglove calibrate colors'"
+            )
     if small:
-        advice.append(f"the {', '.join(small)} cap{'s look' if len(small) > 1 else ' looks'} "
-                      "much smaller than expected: partly hidden, or only part of it matches "
-                      "the profile's colour ('imageglove calibrate colors')")
+        advice.append(
+            f"the {', '.join(small)} cap{'s look' if len(small) > 1 else ' looks'} "
+            "much smaller than expected: partly hidden, or only part of it matches "
+            "the profile's colour ('imageglove calibrate colors')"
+        )
     if large:
-        advice.append(f"the {', '.join(large)} region{'s are' if len(large) > 1 else ' is'} "
-                      "far larger than a cap: something else of that colour is near the "
-                      "hand, or the light's colour makes the background match "
-                      "(see the colour cast line)")
+        advice.append(
+            f"the {', '.join(large)} region{'s are' if len(large) > 1 else ' is'} "
+            "far larger than a cap: something else of that colour is near the "
+            "hand, or the light's colour makes the background match "
+            "(see the colour cast line)"
+        )
     if tiny:
-        advice.append(f"the {', '.join(tiny)} cap{'s are' if len(tiny) > 1 else ' is'} "
-                      f"near the detector's minimum of {detector.min_pixels} px: move closer")
+        advice.append(
+            f"the {', '.join(tiny)} cap{'s are' if len(tiny) > 1 else ' is'} "
+            f"near the detector's minimum of {detector.min_pixels} px: move closer"
+        )
     sizes = ", ".join(f"{n} {counts[n]} px" for n in seen)
     if not missing:
         msg = f"all five caps seen ({sizes})"
     elif not seen:
         msg = "no cap seen (" + ", ".join(f"{n}: {reasons[n]}" for n in missing) + ")"
     else:
-        msg = (f"{len(seen)} of 5 caps seen ({sizes}); missing "
-               + ", ".join(f"{n} ({reasons[n]})" for n in missing))
+        msg = f"{len(seen)} of 5 caps seen ({sizes}); missing " + ", ".join(
+            f"{n} ({reasons[n]})" for n in missing
+        )
     if len(missing) >= 3:
         status = Status.FAIL
     elif missing or small or large or tiny:
@@ -983,8 +1252,9 @@ def check_caps(image_bgr: np.ndarray, glove: GloveProfile, camera: CameraModel,
     return Check("caps", status, msg, "; ".join(advice), measured)
 
 
-def check_clutter(image_bgr: np.ndarray, detector: CapDetector,
-                  roi: tuple[int, int, int, int]) -> Check:
+def check_clutter(
+    image_bgr: np.ndarray, detector: CapDetector, roi: tuple[int, int, int, int]
+) -> Check:
     """Cap-coloured regions outside the hand's region: harmless while the palm is tracked
     (caps are searched near the hand), but when the marker is lost the tracker searches
     the whole frame and the largest region of a cap's colour wins."""
@@ -992,24 +1262,33 @@ def check_clutter(image_bgr: np.ndarray, detector: CapDetector,
     masked = image_bgr.copy()
     masked[y0:y1, x0:x1] = 128
     obs = detector.detect(masked)
-    found = {n: (int(obs.pixel_counts[i]), round(float(obs.pixels[i, 0])),
-                 round(float(obs.pixels[i, 1])))
-             for i, n in enumerate(DIGITS) if obs.seen[i]}
-    measured = {"hand_region_px": list(roi),
-                "regions": {n: {"area_px": a, "at_px": [u, v]} for n, (a, u, v) in found.items()}}
+    found = {
+        n: (
+            int(obs.pixel_counts[i]),
+            round(float(obs.pixels[i, 0])),
+            round(float(obs.pixels[i, 1])),
+        )
+        for i, n in enumerate(DIGITS)
+        if obs.seen[i]
+    }
+    measured = {
+        "hand_region_px": list(roi),
+        "regions": {n: {"area_px": a, "at_px": [u, v]} for n, (a, u, v) in found.items()},
+    }
     if not found:
-        return Check("clutter", Status.OK, "nothing cap-coloured outside the hand", "",
-                     measured)
+        return Check("clutter", Status.OK, "nothing cap-coloured outside the hand", "", measured)
     text = ", ".join(f"{n}-coloured ({a} px at {u}, {v})" for n, (a, u, v) in found.items())
-    return Check("clutter", Status.WARN,
-                 f"outside the hand there is something {text}; when the marker is lost the "
-                 "tracker may take it for a cap",
-                 "remove or cover coloured objects behind the hand, or use a plain "
-                 "background", measured)
+    return Check(
+        "clutter",
+        Status.WARN,
+        f"outside the hand there is something {text}; when the marker is lost the "
+        "tracker may take it for a cap",
+        "remove or cover coloured objects behind the hand, or use a plain background",
+        measured,
+    )
 
 
-def _palm_plane_points(pose: MarkerPose, pixels: np.ndarray, camera: CameraModel
-                       ) -> np.ndarray:
+def _palm_plane_points(pose: MarkerPose, pixels: np.ndarray, camera: CameraModel) -> np.ndarray:
     """(K, 3) mm, palm frame: where each pixel's ray meets the palm's plane (NaN rows for
     NaN pixels or rays parallel to it)."""
     out = np.full((len(pixels), 3), np.nan)
@@ -1019,15 +1298,15 @@ def _palm_plane_points(pose: MarkerPose, pixels: np.ndarray, camera: CameraModel
     rays = np.atleast_2d(camera.pixel_to_ray(pixels[ok]))
     n, t = pose.R_camera_palm[:, 2], pose.t_camera_palm_mm
     denom = rays @ n
-    s = np.divide(float(n @ t), denom, out=np.full(len(denom), np.nan),
-                  where=np.abs(denom) > 1e-6)
+    s = np.divide(float(n @ t), denom, out=np.full(len(denom), np.nan), where=np.abs(denom) > 1e-6)
     p_cam = rays * s[:, None]
     out[ok] = (p_cam - t) @ pose.R_camera_palm
     return out
 
 
-def check_handedness(pose: MarkerPose, obs: CapObservations, glove: GloveProfile,
-                     camera: CameraModel) -> Check:
+def check_handedness(
+    pose: MarkerPose, obs: CapObservations, glove: GloveProfile, camera: CameraModel
+) -> Check:
     """Whether the caps sit round the marker as the profile's hand has them.
 
     Each seen cap's ray is met with the palm's plane; in the palm frame the digits of an
@@ -1051,42 +1330,66 @@ def check_handedness(pose: MarkerPose, obs: CapObservations, glove: GloveProfile
             else:
                 disagree += 1
     fingers = p[1:][np.isfinite(p[1:, 0])]
-    direction = (math.degrees(math.atan2(float(fingers[:, 0].mean()),
-                                         float(fingers[:, 1].mean())))
-                 if len(fingers) >= 2 else None)
-    measured = {"pairs_agree": agree, "pairs_disagree": disagree,
-                "finger_direction_deg": direction, "profile_hand": glove.handedness,
-                "tips_palm_xy_mm": [None if not np.isfinite(q[0]) else [q[0], q[1]]
-                                    for q in p]}
+    direction = (
+        math.degrees(math.atan2(float(fingers[:, 0].mean()), float(fingers[:, 1].mean())))
+        if len(fingers) >= 2
+        else None
+    )
+    measured = {
+        "pairs_agree": agree,
+        "pairs_disagree": disagree,
+        "finger_direction_deg": direction,
+        "profile_hand": glove.handedness,
+        "tips_palm_xy_mm": [None if not np.isfinite(q[0]) else [q[0], q[1]] for q in p],
+    }
     other = "left" if glove.handedness == "right" else "right"
     votes = agree + disagree
     if direction is not None and abs(direction) > ORIENTATION_WARN_DEG:
         side = "right" if direction > 0 else "left"
-        return Check("handedness", Status.WARN,
-                     f"the fingers point {abs(direction):.0f}° to the {side} of the "
-                     "marker's top: the marker is stuck on the palm turned",
-                     "stick the marker so that its top edge (as printed) points to the "
-                     "fingers", measured)
+        return Check(
+            "handedness",
+            Status.WARN,
+            f"the fingers point {abs(direction):.0f}° to the {side} of the "
+            "marker's top: the marker is stuck on the palm turned",
+            "stick the marker so that its top edge (as printed) points to the fingers",
+            measured,
+        )
     if votes < 2:
-        return Check("handedness", Status.WARN,
-                     "too few caps seen apart across the palm to tell left from right",
-                     "spread the fingers, thumb out, with the caps in view", measured)
+        return Check(
+            "handedness",
+            Status.WARN,
+            "too few caps seen apart across the palm to tell left from right",
+            "spread the fingers, thumb out, with the caps in view",
+            measured,
+        )
     if disagree > agree:
         strong = disagree >= 3 and agree <= 0.25 * votes
-        return Check("handedness", Status.FAIL if strong else Status.WARN,
-                     f"the profile is for a {glove.handedness} hand but this looks like a "
-                     f"{other} hand ({disagree} of {votes} cap pairs are ordered the "
-                     f"{other} hand's way)",
-                     f"use a profile for the {other} hand ('imageglove glove init --hand "
-                     f"{other}'), or check the caps are on the right fingers", measured)
+        return Check(
+            "handedness",
+            Status.FAIL if strong else Status.WARN,
+            f"the profile is for a {glove.handedness} hand but this looks like a "
+            f"{other} hand ({disagree} of {votes} cap pairs are ordered the "
+            f"{other} hand's way)",
+            f"use a profile for the {other} hand ('imageglove glove init --hand "
+            f"{other}'), or check the caps are on the right fingers",
+            measured,
+        )
     if agree <= 0.75 * votes:
-        return Check("handedness", Status.WARN,
-                     f"the caps' order across the palm is mixed ({agree} of {votes} pairs "
-                     f"as a {glove.handedness} hand)",
-                     "spread the fingers; check each cap is on its own finger", measured)
-    return Check("handedness", Status.OK,
-                 f"the caps are ordered as on a {glove.handedness} hand ({agree} of {votes} "
-                 "pairs)", "", measured)
+        return Check(
+            "handedness",
+            Status.WARN,
+            f"the caps' order across the palm is mixed ({agree} of {votes} pairs "
+            f"as a {glove.handedness} hand)",
+            "spread the fingers; check each cap is on its own finger",
+            measured,
+        )
+    return Check(
+        "handedness",
+        Status.OK,
+        f"the caps are ordered as on a {glove.handedness} hand ({agree} of {votes} pairs)",
+        "",
+        measured,
+    )
 
 
 # --------------------------------------------------------------------------- sequences
@@ -1107,23 +1410,37 @@ def check_sequence(records: Sequence[FrameRecord]) -> Check:
     n = len(records)
     marker = float(np.mean([r.marker_found for r in records]))
     caps = np.mean([r.caps_seen for r in records], axis=0)
-    measured = {"frames": n, "marker_fraction": marker,
-                "cap_fraction": dict(zip(DIGITS, caps, strict=True))}
-    rare = [f"{d} {_pct(c)}" for d, c in zip(DIGITS, caps, strict=True)
-            if c < CAP_SEEN_WARN_FRACTION]
-    text = (f"{n} frames: marker in {_pct(marker)}; caps " + ", ".join(
-        f"{d} {_pct(c)}" for d, c in zip(DIGITS, caps, strict=True)))
+    measured = {
+        "frames": n,
+        "marker_fraction": marker,
+        "cap_fraction": dict(zip(DIGITS, caps, strict=True)),
+    }
+    rare = [
+        f"{d} {_pct(c)}" for d, c in zip(DIGITS, caps, strict=True) if c < CAP_SEEN_WARN_FRACTION
+    ]
+    text = f"{n} frames: marker in {_pct(marker)}; caps " + ", ".join(
+        f"{d} {_pct(c)}" for d, c in zip(DIGITS, caps, strict=True)
+    )
     if marker < MARKER_SEEN_FAIL_FRACTION:
-        return Check("frames", Status.FAIL, text,
-                     "keep the palm and its marker facing the camera throughout", measured)
+        return Check(
+            "frames",
+            Status.FAIL,
+            text,
+            "keep the palm and its marker facing the camera throughout",
+            measured,
+        )
     if marker < SEEN_WARN_FRACTION or rare:
         advice = []
         if marker < SEEN_WARN_FRACTION:
-            advice.append("the marker is missed often: keep the palm toward the camera and "
-                          "the marker uncovered")
+            advice.append(
+                "the marker is missed often: keep the palm toward the camera and "
+                "the marker uncovered"
+            )
         if rare:
-            advice.append(f"rarely seen caps ({', '.join(rare)}): keep those fingertips in "
-                          "view; see the caps line")
+            advice.append(
+                f"rarely seen caps ({', '.join(rare)}): keep those fingertips in "
+                "view; see the caps line"
+            )
         return Check("frames", Status.WARN, text, "; ".join(advice), measured)
     return Check("frames", Status.OK, text, "", measured)
 
@@ -1134,8 +1451,13 @@ def check_frame_rate(timestamps_s: Sequence[float]) -> Check:
     dt = np.diff(np.asarray(timestamps_s, dtype=np.float64))
     dt = dt[dt > 0]
     if len(dt) < 2:
-        return Check("frame rate", Status.WARN, "too few timestamps to measure the rate",
-                     "record at least a second of video", {"intervals": len(dt)})
+        return Check(
+            "frame rate",
+            Status.WARN,
+            "too few timestamps to measure the rate",
+            "record at least a second of video",
+            {"intervals": len(dt)},
+        )
     med = float(np.median(dt))
     fps = 1.0 / med
     dropped = float(np.mean(dt > DROP_RATIO * med))
@@ -1148,45 +1470,61 @@ def check_frame_rate(timestamps_s: Sequence[float]) -> Check:
         problems.append(f"{_pct(dropped)} of the intervals are gaps (dropped frames)")
         advice.append("close other programs using the camera or the CPU")
     if problems:
-        return Check("frame rate", Status.WARN, "; ".join(problems), "; ".join(advice),
-                     measured)
-    return Check("frame rate", Status.OK, f"{fps:.1f} frames per second, no gaps", "",
-                 measured)
+        return Check("frame rate", Status.WARN, "; ".join(problems), "; ".join(advice), measured)
+    return Check("frame rate", Status.OK, f"{fps:.1f} frames per second, no gaps", "", measured)
 
 
 # --------------------------------------------------------------------------- all together
 
 
-def _frame_checks(image: np.ndarray, where: str, camera: CameraModel, glove: GloveProfile,
-                  detector: CapDetector, pose: MarkerPose | None) -> list[Check]:
+def _frame_checks(
+    image: np.ndarray,
+    where: str,
+    camera: CameraModel,
+    glove: GloveProfile,
+    detector: CapDetector,
+    pose: MarkerPose | None,
+) -> list[Check]:
     """Every check of one frame: lighting, marker, framing, caps, clutter, handedness."""
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     lighting = measure_lighting(image)
-    checks = [check_frame(image, where=where), check_lighting(lighting),
-              check_noise(lighting)]
+    checks = [check_frame(image, where=where), check_lighting(lighting), check_noise(lighting)]
     seen = scan_markers(gray, glove.marker) if pose is None else ()
     marker = check_marker(pose, seen, glove.marker, camera, gray=gray)
     if pose is None:
-        checks += [marker, check_caps(image, glove, camera, detector, detector.detect(image),
-                                      roi=None, distance_mm=None)]
+        checks += [
+            marker,
+            check_caps(
+                image, glove, camera, detector, detector.detect(image), roi=None, distance_mm=None
+            ),
+        ]
         return checks
     checks.append(check_color_cast(paper_color_bgr(image, pose, glove.marker, camera), glove))
     checks += [marker, check_framing(pose, glove, camera)]
     roi = hand_roi(pose, glove, camera)
     obs = detector.detect(image, roi=roi)
-    checks.append(check_caps(image, glove, camera, detector, obs, roi=roi,
-                             distance_mm=marker_distance_mm(pose)))
+    checks.append(
+        check_caps(
+            image, glove, camera, detector, obs, roi=roi, distance_mm=marker_distance_mm(pose)
+        )
+    )
     if roi is not None:
         checks.append(check_clutter(image, detector, roi))
     checks.append(check_handedness(pose, obs, glove, camera))
     return checks
 
 
-def diagnose(frames: Sequence[Frame], *, camera: CameraModel | None,
-             glove: GloveProfile | None, camera_source: str | None = None,
-             glove_source: str | None = None, where: str = "frame",
-             timestamps_measured: bool = False,
-             source_checks: Sequence[Check] = ()) -> Diagnosis:
+def diagnose(
+    frames: Sequence[Frame],
+    *,
+    camera: CameraModel | None,
+    glove: GloveProfile | None,
+    camera_source: str | None = None,
+    glove_source: str | None = None,
+    where: str = "frame",
+    timestamps_measured: bool = False,
+    source_checks: Sequence[Check] = (),
+) -> Diagnosis:
     """Check a whole set-up.
 
     Parameters
@@ -1217,10 +1555,13 @@ def diagnose(frames: Sequence[Frame], *, camera: CameraModel | None,
     given_camera = camera is not None
     cam = camera if camera is not None else default_camera(w, h)
     prof = glove if glove is not None else default_glove()
-    checks = [check_camera(cam, source=camera_source if given_camera else None),
-              check_glove(prof, source=glove_source if glove is not None else None),
-              check_marker_spec(prof.marker, prof, cam), check_cap_colors(prof),
-              check_hand(prof)]
+    checks = [
+        check_camera(cam, source=camera_source if given_camera else None),
+        check_glove(prof, source=glove_source if glove is not None else None),
+        check_marker_spec(prof.marker, prof, cam),
+        check_cap_colors(prof),
+        check_hand(prof),
+    ]
     checks += list(source_checks)
     if not frames:
         if not source_checks:
@@ -1235,10 +1576,15 @@ def diagnose(frames: Sequence[Frame], *, camera: CameraModel | None,
     best: tuple[tuple[int, int], int, MarkerPose | None] | None = None
     for k, f in enumerate(frames):
         if f.image_bgr.shape[:2] != (h, w):
-            checks.append(Check("frames", Status.FAIL,
-                                f"frame {f.index} is {f.image_bgr.shape[1]}x"
-                                f"{f.image_bgr.shape[0]}, the first was {w}x{h}",
-                                "record at one resolution"))
+            checks.append(
+                Check(
+                    "frames",
+                    Status.FAIL,
+                    f"frame {f.index} is {f.image_bgr.shape[1]}x"
+                    f"{f.image_bgr.shape[0]}, the first was {w}x{h}",
+                    "record at one resolution",
+                )
+            )
             frames = frames[:k]
             break
         pose = tracker_marker.detect(f.image_bgr)

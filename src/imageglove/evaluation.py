@@ -46,10 +46,12 @@ def _stats(values: np.ndarray, prefix: str) -> dict[str, float]:
     v = np.asarray(values, dtype=np.float64)
     v = v[np.isfinite(v)]
     if v.size == 0:
-        return {f"{prefix}_median": math.nan, f"{prefix}_p95": math.nan,
-                f"{prefix}_mean": math.nan}
-    return {f"{prefix}_median": float(np.median(v)), f"{prefix}_p95": float(np.percentile(v, 95)),
-            f"{prefix}_mean": float(np.mean(v))}
+        return {f"{prefix}_median": math.nan, f"{prefix}_p95": math.nan, f"{prefix}_mean": math.nan}
+    return {
+        f"{prefix}_median": float(np.median(v)),
+        f"{prefix}_p95": float(np.percentile(v, 95)),
+        f"{prefix}_mean": float(np.mean(v)),
+    }
 
 
 def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
@@ -60,13 +62,13 @@ def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
     """
     M = np.einsum("nji,njk->nik", R_a, R_b)
     c = (np.trace(M, axis1=1, axis2=2) - 1.0) / 2.0
-    v = np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]],
-                 axis=1)
+    v = np.stack(
+        [M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1
+    )
     return np.degrees(np.arctan2(np.linalg.norm(v, axis=1) / 2.0, c))
 
 
-def _truth_field(truth: PoseStream, key: str, shape: tuple[int, ...], fill: float
-                 ) -> np.ndarray:
+def _truth_field(truth: PoseStream, key: str, shape: tuple[int, ...], fill: float) -> np.ndarray:
     out = np.full((len(truth), *shape), fill)
     for i, t in enumerate(truth.truth):
         if key in t:
@@ -86,8 +88,9 @@ def segments(frames: np.ndarray, timestamps_s: np.ndarray) -> list[slice]:
     return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
-def jitter_mm_std(est_tips: np.ndarray, true_tips: np.ndarray, tracked: np.ndarray,
-                  stretches: list[slice]) -> float:
+def jitter_mm_std(
+    est_tips: np.ndarray, true_tips: np.ndarray, tracked: np.ndarray, stretches: list[slice]
+) -> float:
     """Jitter of estimated tips where the true ones stand still, mm.
 
     For each digit and each still stretch (consecutive frames, inside one of ``stretches``,
@@ -112,13 +115,13 @@ def jitter_mm_std(est_tips: np.ndarray, true_tips: np.ndarray, tracked: np.ndarr
                 idx = np.arange(run.start, run.stop + 1)
                 p = e[idx, d][ok[idx, d] & np.all(np.isfinite(e[idx, d]), axis=1)]
                 if len(p) >= MIN_RUN_FRAMES:
-                    stds.append(float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2,
-                                                             axis=1)))))
+                    stds.append(float(np.sqrt(np.mean(np.sum((p - p.mean(axis=0)) ** 2, axis=1)))))
     return float(np.mean(stds)) if stds else math.nan
 
 
-def lag_frames(est_tips: np.ndarray, true_tips: np.ndarray, tracked: np.ndarray,
-               stretches: list[slice]) -> float:
+def lag_frames(
+    est_tips: np.ndarray, true_tips: np.ndarray, tracked: np.ndarray, stretches: list[slice]
+) -> float:
     """How many frames the estimated tip trajectories trail the true ones.
 
     The shift ``τ`` (frames, sub-frame) minimising the mean of ``|p_est(k) - p_true(k - τ)|²``
@@ -172,7 +175,7 @@ def lag_frames(est_tips: np.ndarray, true_tips: np.ndarray, tracked: np.ndarray,
     costs = np.array([cost(float(tau)) for tau in grid])
     i = int(np.argmin(costs))
     if 0 < i < len(grid) - 1:
-        c0, c1, c2 = costs[i - 1:i + 2]
+        c0, c1, c2 = costs[i - 1 : i + 2]
         curvature = c0 - 2.0 * c1 + c2
         if curvature > 0:
             return float(grid[i] + 0.5 * LAG_STEP_FRAMES * (c0 - c2) / curvature)
@@ -183,8 +186,10 @@ def _runs(mask: np.ndarray) -> list[slice]:
     """Maximal runs of True in a 1-D bool array, as slices."""
     m = np.r_[False, mask, False].astype(np.int8)
     d = np.diff(m)
-    return [slice(int(a), int(b)) for a, b in
-            zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True)]
+    return [
+        slice(int(a), int(b))
+        for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True)
+    ]
 
 
 def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
@@ -201,8 +206,10 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
     """
     common, ie, it = np.intersect1d(estimate.frames, truth.frames, return_indices=True)
     if common.size == 0:
-        raise InputError("the estimate and the truth share no frame numbers; score a pose "
-                         "stream against the truth of the same recording")
+        raise InputError(
+            "the estimate and the truth share no frame numbers; score a pose "
+            "stream against the truth of the same recording"
+        )
     cap_vis = _truth_field(truth, "cap_visible_fraction", (5,), 1.0)[it]
     marker_vis = _truth_field(truth, "marker_visible_fraction", (), 1.0)[it]
     palm_ok = estimate.palm_status[ie] != "lost"
@@ -224,8 +231,12 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
     out.update(_stats(fl, "joint_error_deg"))
     out.update(_stats(jerr[:, FINGER_IDX, 0][tracked[:, FINGER_IDX]], "abduction_error_deg"))
     out.update(_stats(jerr[palm_ok, THUMB_IDX, :], "thumb_error_deg"))
-    all_ok = np.concatenate([jerr[:, FINGER_IDX, :][tracked[:, FINGER_IDX]].reshape(-1),
-                             jerr[palm_ok, THUMB_IDX, :].reshape(-1)])
+    all_ok = np.concatenate(
+        [
+            jerr[:, FINGER_IDX, :][tracked[:, FINGER_IDX]].reshape(-1),
+            jerr[palm_ok, THUMB_IDX, :].reshape(-1),
+        ]
+    )
     out.update(_stats(all_ok, "all_joints_error_deg"))
 
     # palm
@@ -247,8 +258,7 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
     out["palm_measured_fraction"] = float(measured[visible].mean()) if visible.any() else math.nan
     hidden = cap_vis < CAP_HIDDEN
     out["hidden_caps"] = int(hidden.sum())
-    out["hidden_flagged_fraction"] = (float((~tracked[hidden]).mean()) if hidden.any()
-                                      else math.nan)
+    out["hidden_flagged_fraction"] = float((~tracked[hidden]).mean()) if hidden.any() else math.nan
 
     # the palm where the marker is partly covered: any pose it reports (measured or
     # carried over), and whether that pose is good enough to use
@@ -262,7 +272,9 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
     out["partly_covered_frames"] = int(partly.sum())
     out["palm_available_fraction_partly_covered"] = (
         float(np.sum((trans_p <= PALM_OK_MM) & (rot_p <= PALM_OK_DEG)) / partly.sum())
-        if partly.any() else math.nan)
+        if partly.any()
+        else math.nan
+    )
     out.update(_stats(rot_p, "palm_rotation_error_deg_partly_covered"))
     out.update(_stats(trans_p, "palm_translation_error_mm_partly_covered"))
 
@@ -297,10 +309,12 @@ TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
     ("palm_translation_error_mm_median", "palm translation error, median", "mm"),
     ("tracked_fraction", "tracked fraction (marker visible)", ""),
     ("hidden_flagged_fraction", "hidden caps flagged not seen", ""),
-    ("palm_available_fraction_partly_covered", "palm within 5 mm/3 deg, marker partly "
-     "covered", ""),
-    ("palm_translation_error_mm_partly_covered_median", "palm translation error, partly "
-     "covered, median", "mm"),
+    ("palm_available_fraction_partly_covered", "palm within 5 mm/3 deg, marker partly covered", ""),
+    (
+        "palm_translation_error_mm_partly_covered_median",
+        "palm translation error, partly covered, median",
+        "mm",
+    ),
     ("jitter_mm_std", "tip jitter, still hand (3D std)", "mm"),
     ("lag_frames", "tip lag, moving hand", "frames"),
     ("caps_ms_median", "caps (LUT, erosion, centroids)", "ms"),
@@ -324,8 +338,7 @@ def format_table(columns: dict[str, dict[str, Any]]) -> str:
         cells = []
         for n in names:
             v = columns[n].get(key, math.nan)
-            cells.append(("-" if v is None or not math.isfinite(v)
-                          else f"{v:.3f}").rjust(cell[n]))
+            cells.append(("-" if v is None or not math.isfinite(v) else f"{v:.3f}").rjust(cell[n]))
         lines.append(f"{label} ({unit})".ljust(width) if unit else label.ljust(width))
         lines[-1] += "".join(cells)
     return "\n".join(lines)
@@ -355,18 +368,23 @@ def format_conditions_table(conditions: dict[str, dict[str, dict[str, Any]]]) ->
     """
     name_w = max([len("condition")] + [len(n) for n in conditions]) + 2
     method_w = max([len("method")] + [len(m) for c in conditions.values() for m in c]) + 2
-    head = ("condition".ljust(name_w) + "method".ljust(method_w)
-            + "".join(h.rjust(10) for _, h, _ in CONDITION_COLUMNS))
+    head = (
+        "condition".ljust(name_w)
+        + "method".ljust(method_w)
+        + "".join(h.rjust(10) for _, h, _ in CONDITION_COLUMNS)
+    )
     lines = [head, "-" * len(head)]
     for name, by_method in conditions.items():
         for j, (method, metrics) in enumerate(by_method.items()):
             cells = []
             for key, _, decimals in CONDITION_COLUMNS:
                 v = metrics.get(key, math.nan)
-                cells.append(("-" if v is None or not math.isfinite(v)
-                              else f"{v:.{decimals}f}").rjust(10))
-            lines.append((name if j == 0 else "").ljust(name_w) + method.ljust(method_w)
-                         + "".join(cells))
+                cells.append(
+                    ("-" if v is None or not math.isfinite(v) else f"{v:.{decimals}f}").rjust(10)
+                )
+            lines.append(
+                (name if j == 0 else "").ljust(name_w) + method.ljust(method_w) + "".join(cells)
+            )
     return "\n".join(lines)
 
 

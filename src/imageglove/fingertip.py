@@ -52,9 +52,9 @@ class Trajectory:
         return self.points_palm[:-1]
 
 
-
-def digit_trajectory(digit: DigitModel, *, samples: int = 48,
-                     abduction_rad: float = 0.0) -> Trajectory:
+def digit_trajectory(
+    digit: DigitModel, *, samples: int = 48, abduction_rad: float = 0.0
+) -> Trajectory:
     """The coupled fingertip trajectory of ``digit`` with abduction fixed (thesis: the
     centre of its range, 0)."""
     theta2, tips = digit.trajectory_palm(samples, abduction_rad=abduction_rad)
@@ -78,8 +78,7 @@ class RayHit:
     segment: int
 
 
-def ray_in_palm(T_camera_palm: np.ndarray, ray_camera: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def ray_in_palm(T_camera_palm: np.ndarray, ray_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Camera centre C and unit ray direction e in the palm frame (eq. 4.2).
 
     Parameters
@@ -137,8 +136,14 @@ def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory) -> Ray
     k = int(np.argmin(gaps))
     th = traj.theta2_rad
     theta2 = float(th[k] + s[k] * (th[k + 1] - th[k]))
-    return RayHit(point_palm=Q[k], trajectory_point_palm=R[k], gap_mm=float(gaps[k]),
-                  theta2_rad=theta2, t_mm=float(t[k] * np.sqrt(ee)), segment=k)
+    return RayHit(
+        point_palm=Q[k],
+        trajectory_point_palm=R[k],
+        gap_mm=float(gaps[k]),
+        theta2_rad=theta2,
+        t_mm=float(t[k] * np.sqrt(ee)),
+        segment=k,
+    )
 
 
 # ------------------------------------------------------------------ beyond the thesis
@@ -196,9 +201,21 @@ class Profile:
         dr, dz = np.diff(r), np.diff(z)
         cone = np.abs(dz) > 1e-9
         dz_safe = np.where(cone, dz, 1.0)
-        object.__setattr__(self, "_segments", _Segments(
-            r[:-1], z[:-1], dr, dz, cone, dz_safe, np.where(cone, dr / dz_safe, 0.0),
-            np.arange(r.size - 1), np.flatnonzero(~cone)))
+        object.__setattr__(
+            self,
+            "_segments",
+            _Segments(
+                r[:-1],
+                z[:-1],
+                dr,
+                dz,
+                cone,
+                dz_safe,
+                np.where(cone, dr / dz_safe, 0.0),
+                np.arange(r.size - 1),
+                np.flatnonzero(~cone),
+            ),
+        )
 
 
 def digit_profile(digit: DigitModel, *, samples: int = 64) -> Profile:
@@ -223,10 +240,15 @@ class ProfileSet:
         if len(sizes) != 1:
             raise ValueError(f"ProfileSet: profiles of one size only, not {sorted(sizes)}")
         segs = [p._segments for p in self.profiles]
-        stacked = {f: np.stack([getattr(sg, f) for sg in segs])
-                   for f in ("r0", "z0", "dr", "dz", "cone", "dz_safe", "slope")}
-        object.__setattr__(self, "_segments", _Segments(
-            **stacked, index=segs[0].index, flat=np.empty(0, dtype=np.intp)))
+        stacked = {
+            f: np.stack([getattr(sg, f) for sg in segs])
+            for f in ("r0", "z0", "dr", "dz", "cone", "dz_safe", "slope")
+        }
+        object.__setattr__(
+            self,
+            "_segments",
+            _Segments(**stacked, index=segs[0].index, flat=np.empty(0, dtype=np.intp)),
+        )
 
 
 def surface_hits(c: np.ndarray, e: np.ndarray, profile: Profile) -> list[SurfaceHit]:
@@ -238,20 +260,21 @@ def surface_hits(c: np.ndarray, e: np.ndarray, profile: Profile) -> list[Surface
     e : (3,) unit, base frame; the ray direction
     profile : the digit's coupled-tip profile
     """
-    return _hits_each(np.reshape(c, (1, 3)), np.reshape(e, (1, 3)), (profile,),
-                      profile._segments)[0]
+    return _hits_each(np.reshape(c, (1, 3)), np.reshape(e, (1, 3)), (profile,), profile._segments)[
+        0
+    ]
 
 
-def surface_hits_each(c: np.ndarray, e: np.ndarray, profiles: ProfileSet
-                      ) -> list[list[SurfaceHit]]:
+def surface_hits_each(c: np.ndarray, e: np.ndarray, profiles: ProfileSet) -> list[list[SurfaceHit]]:
     """``surface_hits`` for D digits at once: ray d (rows of ``c``, ``e``: (D, 3), each in
     its digit's base frame) against ``profiles.profiles[d]``. A row of NaN has no hits
     (a digit whose cap was not seen)."""
     return _hits_each(c, e, profiles.profiles, profiles._segments)
 
 
-def _hits_each(c: np.ndarray, e: np.ndarray, profiles: tuple[Profile, ...],
-               seg_: _Segments) -> list[list[SurfaceHit]]:
+def _hits_each(
+    c: np.ndarray, e: np.ndarray, profiles: tuple[Profile, ...], seg_: _Segments
+) -> list[list[SurfaceHit]]:
     # seg_'s arrays are (M-1,) for one profile or (D, M-1) stacked; rays are (D, 3)
     r0, z0 = seg_.r0, seg_.z0
     cone, dz_safe, m = seg_.cone, seg_.dz_safe, seg_.slope
@@ -272,18 +295,22 @@ def _hits_each(c: np.ndarray, e: np.ndarray, profiles: tuple[Profile, ...],
     linear = np.abs(qa) < 1e-12
     qa_safe = np.where(linear, 1.0, qa)
     qb_safe = np.where(np.abs(qb) > 1e-12, qb, np.inf)
-    roots = np.stack([np.where(linear, -qc / qb_safe, (-qb - sq) / (2 * qa_safe)),
-                      np.where(linear, np.nan, (-qb + sq) / (2 * qa_safe))])
+    roots = np.stack(
+        [
+            np.where(linear, -qc / qb_safe, (-qb - sq) / (2 * qa_safe)),
+            np.where(linear, np.nan, (-qb + sq) / (2 * qa_safe)),
+        ]
+    )
     s_all = (c2 + roots * e2 - z0) / dz_safe
-    valid = (ok & (roots > 0.0) & (s_all >= -1e-9) & (s_all <= 1.0 + 1e-9))
+    valid = ok & (roots > 0.0) & (s_all >= -1e-9) & (s_all <= 1.0 + 1e-9)
     hits: list[list[SurfaceHit]] = [[] for _ in profiles]
     # in (root, digit, segment) order: per digit, every segment's first root, then second
     _, rows, segs = np.nonzero(valid)
-    for t, sv, d, k in zip(roots[valid].tolist(), s_all[valid].tolist(), rows.tolist(),
-                           segs.tolist(), strict=True):
+    for t, sv, d, k in zip(
+        roots[valid].tolist(), s_all[valid].tolist(), rows.tolist(), segs.tolist(), strict=True
+    ):
         sd = profiles[d]._segments
-        hits[d].append(_hit(c[d], e[d], t, min(max(sv, 0.0), 1.0), k, profiles[d],
-                            sd.dr, sd.dz))
+        hits[d].append(_hit(c[d], e[d], t, min(max(sv, 0.0), 1.0), k, profiles[d], sd.dr, sd.dz))
     # flat segments (constant height): the plane z = z0 and a reach interval
     for d, profile in enumerate(profiles):
         sd, cd, ed = profile._segments, c[d], e[d]
@@ -301,8 +328,16 @@ def _hits_each(c: np.ndarray, e: np.ndarray, profiles: tuple[Profile, ...],
     return hits
 
 
-def _hit(c: np.ndarray, e: np.ndarray, t: float, s: float, k: int, profile: Profile,
-         dr: np.ndarray, dz: np.ndarray) -> SurfaceHit:
+def _hit(
+    c: np.ndarray,
+    e: np.ndarray,
+    t: float,
+    s: float,
+    k: int,
+    profile: Profile,
+    dr: np.ndarray,
+    dz: np.ndarray,
+) -> SurfaceHit:
     # scalar arithmetic: this runs for every intersection of every digit in every frame
     ex, ey, ez = float(e[0]), float(e[1]), float(e[2])
     px, py, pz = float(c[0]) + t * ex, float(c[1]) + t * ey, float(c[2]) + t * ez
@@ -321,9 +356,9 @@ def _hit(c: np.ndarray, e: np.ndarray, t: float, s: float, k: int, profile: Prof
     return SurfaceHit(theta0, theta2, np.array([px, py, pz]), float(t), crossing)
 
 
-def nearest_surface_point(c: np.ndarray, e: np.ndarray, profile: Profile,
-                          theta0_range: tuple[float, float]
-                          ) -> tuple[float, float, float]:
+def nearest_surface_point(
+    c: np.ndarray, e: np.ndarray, profile: Profile, theta0_range: tuple[float, float]
+) -> tuple[float, float, float]:
     """Where the ray misses the surface: the (θ0, θ2) whose tip is nearest the ray.
 
     Returns ``(theta0_rad, theta2_rad, gap_mm)``; θ0 is limited to ``theta0_range``.
@@ -371,8 +406,9 @@ SAME_SOLUTION_RAD = math.radians(1.0)
 ABDUCTION_SLACK_RAD = math.radians(3.0)
 
 
-def _coupled_tip_base(L: tuple[float, float, float], cp: tuple[float, float, float, float],
-                      th0: float, th2: float) -> tuple[float, float, float]:
+def _coupled_tip_base(
+    L: tuple[float, float, float], cp: tuple[float, float, float, float], th0: float, th2: float
+) -> tuple[float, float, float]:
     """Tip in the base frame on the couplings (scalar eq. 4.3 with eqs. 4.4–4.5)."""
     a, b, g, dl = cp
     t1 = ((a * th2 + b) * th2 + g) * th2
@@ -383,9 +419,15 @@ def _coupled_tip_base(L: tuple[float, float, float], cp: tuple[float, float, flo
     return math.cos(th0) * reach, math.sin(th0) * reach, height
 
 
-def refine_on_surface(digit: DigitModel, c: np.ndarray, e: np.ndarray, theta0_rad: float,
-                      theta2_rad: float, *, iterations: int = 6
-                      ) -> tuple[float, float, float]:
+def refine_on_surface(
+    digit: DigitModel,
+    c: np.ndarray,
+    e: np.ndarray,
+    theta0_rad: float,
+    theta2_rad: float,
+    *,
+    iterations: int = 6,
+) -> tuple[float, float, float]:
     """Gauss–Newton from (θ0, θ2) to the surface point nearest the ray, on the smooth
     surface (not the polyline): exact where a grazing ray slips between the chords, and
     local, so started from the previous frame it stays on that frame's branch.
@@ -446,10 +488,16 @@ def refine_on_surface(digit: DigitModel, c: np.ndarray, e: np.ndarray, theta0_ra
 LOCAL_FIT_MM = 0.5
 
 
-def estimate_on_surface(digit: DigitModel, profile: Profile, C_palm: np.ndarray,
-                        e_palm: np.ndarray, previous_rad: np.ndarray, *,
-                        start_rad: np.ndarray | None = None,
-                        hits: list[SurfaceHit] | None = None) -> SurfaceEstimate:
+def estimate_on_surface(
+    digit: DigitModel,
+    profile: Profile,
+    C_palm: np.ndarray,
+    e_palm: np.ndarray,
+    previous_rad: np.ndarray,
+    *,
+    start_rad: np.ndarray | None = None,
+    hits: list[SurfaceHit] | None = None,
+) -> SurfaceEstimate:
     """Abduction and θ2 from the ray's intersection with the coupled-tip surface; the
     other two joints follow from the couplings (closed form along the trajectory
     parameters — no iterative IK).
@@ -480,25 +528,38 @@ def estimate_on_surface(digit: DigitModel, profile: Profile, C_palm: np.ndarray,
     lo, hi = digit.limits_rad[0]
     if hits is None:
         hits = surface_hits(c, e, profile)
-    hits = [h for h in hits
-            if lo - ABDUCTION_SLACK_RAD <= sign * h.theta0_rad <= hi + ABDUCTION_SLACK_RAD]
+    hits = [
+        h
+        for h in hits
+        if lo - ABDUCTION_SLACK_RAD <= sign * h.theta0_rad <= hi + ABDUCTION_SLACK_RAD
+    ]
     prev_abd, prev_t2 = float(previous_rad[0]), float(previous_rad[2])
     if hits:  # the intersection nearest the previous pose
-        cost = np.array([abs(sign * h.theta0_rad - prev_abd) + abs(h.theta2_rad - prev_t2)
-                         + OPEN_PRIOR * h.theta2_rad for h in hits])
+        cost = np.array(
+            [
+                abs(sign * h.theta0_rad - prev_abd)
+                + abs(h.theta2_rad - prev_t2)
+                + OPEN_PRIOR * h.theta2_rad
+                for h in hits
+            ]
+        )
         order = np.argsort(cost)
         best = hits[int(order[0])]
         distinct = [hits[int(order[0])]]
         for k in order[1:]:
             h = hits[int(k)]
-            if all(abs(h.theta0_rad - d.theta0_rad) + abs(h.theta2_rad - d.theta2_rad)
-                   > SAME_SOLUTION_RAD for d in distinct):
+            if all(
+                abs(h.theta0_rad - d.theta0_rad) + abs(h.theta2_rad - d.theta2_rad)
+                > SAME_SOLUTION_RAD
+                for d in distinct
+            ):
                 distinct.append(h)
         geometry = min(1.0, best.crossing / GOOD_CROSSING)
         if len(distinct) > 1:
             runner = distinct[1]
-            margin = (abs(sign * runner.theta0_rad - prev_abd)
-                      + abs(runner.theta2_rad - prev_t2)) - float(cost[order[0]])
+            margin = (
+                abs(sign * runner.theta0_rad - prev_abd) + abs(runner.theta2_rad - prev_t2)
+            ) - float(cost[order[0]])
             geometry *= min(1.0, 0.5 + margin / math.radians(20.0))
         # not polished on the smooth surface: along a grazing ray that drifts the depth
         abd, t2, gap, n = sign * best.theta0_rad, best.theta2_rad, 0.0, len(distinct)
@@ -508,8 +569,9 @@ def estimate_on_surface(digit: DigitModel, profile: Profile, C_palm: np.ndarray,
         if lgap <= LOCAL_FIT_MM:
             th0, t2, gap = l0, l2, lgap
         else:
-            th0, t2, _ = nearest_surface_point(c, e, profile, (sign * lo, sign * hi)
-                                               if sign > 0 else (sign * hi, sign * lo))
+            th0, t2, _ = nearest_surface_point(
+                c, e, profile, (sign * lo, sign * hi) if sign > 0 else (sign * hi, sign * lo)
+            )
             th0, t2, gap = refine_on_surface(digit, c, e, th0, t2)
         abd, geometry, n = sign * th0, 0.5, 0
     angles = digit.clamp(digit.coupled_angles(np.array([t2]), abd)[0])

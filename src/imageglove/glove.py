@@ -80,7 +80,11 @@ MARKER_CENTER_RATIO = 0.135
 
 #: Skin radii as fractions of hand length (display and rendering).
 RADIUS_RATIOS: dict[str, float] = {
-    "thumb": 0.052, "index": 0.044, "middle": 0.045, "ring": 0.042, "little": 0.037,
+    "thumb": 0.052,
+    "index": 0.044,
+    "middle": 0.045,
+    "ring": 0.042,
+    "little": 0.037,
 }
 
 
@@ -98,12 +102,14 @@ class MarkerSpec:
         if not hasattr(cv2.aruco, self.dictionary) or not self.dictionary.startswith("DICT_"):
             raise InputError(
                 f"unknown marker dictionary {self.dictionary!r}; use an OpenCV predefined "
-                "name such as DICT_4X4_50, DICT_6X6_250 or DICT_APRILTAG_36h11")
+                "name such as DICT_4X4_50, DICT_6X6_250 or DICT_APRILTAG_36h11"
+            )
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         n = d.bytesList.shape[0]
         if not (0 <= int(self.marker_id) < n):
-            raise InputError(f"marker id {self.marker_id} is not in {self.dictionary} "
-                             f"(ids 0..{n - 1})")
+            raise InputError(
+                f"marker id {self.marker_id} is not in {self.dictionary} (ids 0..{n - 1})"
+            )
         if not (math.isfinite(self.size_mm) and 5.0 <= self.size_mm <= 500.0):
             raise InputError(f"marker size_mm must be between 5 and 500 mm, got {self.size_mm}")
 
@@ -144,11 +150,14 @@ class GloveProfile:
         object.__setattr__(self, "wrist_palm_mm", w)
         if self.colors is not None:
             if not isinstance(self.colors, ColorModel):
-                raise InputError(f"colors must be a ColorModel or None, got "
-                                 f"{type(self.colors).__name__}")
+                raise InputError(
+                    f"colors must be a ColorModel or None, got {type(self.colors).__name__}"
+                )
             if len(self.colors.caps) != 5:
-                raise InputError(f"the colour model must have five cap classes (DIGITS "
-                                 f"order), got {len(self.colors.caps)}")
+                raise InputError(
+                    f"the colour model must have five cap classes (DIGITS "
+                    f"order), got {len(self.colors.caps)}"
+                )
 
     @property
     def handedness(self) -> Handedness:
@@ -186,13 +195,16 @@ def default_coupling(name: str) -> Coupling:
     """
     lim = np.radians(THESIS_LIMITS_DEG[name])
     if name == "thumb":
-        return s_curve_coupling(lim[1, 1] * 0.5, lim[2, 1], start_slope=0.5,
-                                delta=THUMB_IP_PER_MP)
+        return s_curve_coupling(lim[1, 1] * 0.5, lim[2, 1], start_slope=0.5, delta=THUMB_IP_PER_MP)
     return s_curve_coupling(lim[1, 1], lim[2, 1], start_slope=0.5, delta=2.0 / 3.0)
 
 
-def default_glove(handedness: Handedness = "right", hand_length_mm: float = 185.0, *,
-                  marker: MarkerSpec | None = None) -> GloveProfile:
+def default_glove(
+    handedness: Handedness = "right",
+    hand_length_mm: float = 185.0,
+    *,
+    marker: MarkerSpec | None = None,
+) -> GloveProfile:
     """A profile from one measurement (wrist crease to middle fingertip) and ratios.
 
     Raises
@@ -219,23 +231,31 @@ def default_glove(handedness: Handedness = "right", hand_length_mm: float = 185.
             R = _frame(x_axis, np.array([-radial * 0.75, 0.0, 0.66]))
         else:
             s = math.radians(SPLAY_DEG[name])
-            R = _frame(np.array([radial * math.sin(s), math.cos(s), 0.0]),
-                       np.array([0.0, 0.0, 1.0]))
+            R = _frame(
+                np.array([radial * math.sin(s), math.cos(s), 0.0]), np.array([0.0, 0.0, 1.0])
+            )
         T = np.eye(4)
         T[:3, :3] = R
         T[:3, 3] = origin
         radius = RADIUS_RATIOS[name] * H
-        digits.append(DigitModel(
-            name=name, T_palm_base=T,
-            lengths_mm=np.array(SEGMENT_RATIOS[name]) * H,
-            limits_rad=np.radians(np.array(THESIS_LIMITS_DEG[name])),
-            coupling=default_coupling(name), abduction_sign=sign,
-            radius_mm=radius, cap_radius_mm=radius * 1.18,
-        ))
+        digits.append(
+            DigitModel(
+                name=name,
+                T_palm_base=T,
+                lengths_mm=np.array(SEGMENT_RATIOS[name]) * H,
+                limits_rad=np.radians(np.array(THESIS_LIMITS_DEG[name])),
+                coupling=default_coupling(name),
+                abduction_sign=sign,
+                radius_mm=radius,
+                cap_radius_mm=radius * 1.18,
+            )
+        )
     colors = np.array([_hex_to_rgb(THESIS_CAP_COLORS[n]) for n in DIGITS], dtype=np.uint8)
     return GloveProfile(
-        hand=HandModel(handedness, tuple(digits)), marker=marker or MarkerSpec(),
-        cap_colors_rgb=colors, hand_length_mm=H,
+        hand=HandModel(handedness, tuple(digits)),
+        marker=marker or MarkerSpec(),
+        cap_colors_rgb=colors,
+        hand_length_mm=H,
         palm_size_mm=(0.45 * H, 0.40 * H),
         wrist_palm_mm=np.array([0.0, -marker_y, -0.06 * H]),
     )
@@ -314,9 +334,11 @@ def _exact(x: float) -> str:
 
 def _gaussian_toml(g: ColorGaussian) -> list[str]:
     c = g.covariance
-    return [f"mean = [{_exact(g.mean[0])}, {_exact(g.mean[1])}]",
-            f"covariance = [[{_exact(c[0, 0])}, {_exact(c[0, 1])}], "
-            f"[{_exact(c[1, 0])}, {_exact(c[1, 1])}]]"]
+    return [
+        f"mean = [{_exact(g.mean[0])}, {_exact(g.mean[1])}]",
+        f"covariance = [[{_exact(c[0, 0])}, {_exact(c[0, 1])}], "
+        f"[{_exact(c[1, 0])}, {_exact(c[1, 1])}]]",
+    ]
 
 
 def _colors_toml(model: ColorModel) -> list[str]:
@@ -343,8 +365,10 @@ def _gaussian_from(t: _Fields) -> ColorGaussian:
     raw = t._get("covariance")
     if not isinstance(raw, list) or len(raw) != 2:
         raise InputError(f"{t.where}.covariance: must be a 2x2 matrix [[a, b], [b, c]]")
-    rows = [_Fields({f"covariance[{i}]": r}, t.where).vector(f"covariance[{i}]", 2)
-            for i, r in enumerate(raw)]
+    rows = [
+        _Fields({f"covariance[{i}]": r}, t.where).vector(f"covariance[{i}]", 2)
+        for i, r in enumerate(raw)
+    ]
     try:
         return ColorGaussian(mean, np.stack(rows))
     except InputError as exc:
@@ -354,8 +378,9 @@ def _gaussian_from(t: _Fields) -> ColorGaussian:
 def _colors_from(f: _Fields) -> ColorModel:
     space = f.text("space")
     if space not in COLOR_SPACES:
-        raise InputError(f"{f.where}.space: must be one of {', '.join(COLOR_SPACES)}, "
-                         f"got {space!r}")
+        raise InputError(
+            f"{f.where}.space: must be one of {', '.join(COLOR_SPACES)}, got {space!r}"
+        )
     min_value = f.number("min_value", 0.0, 255.0)
     caps_t = f.table_("caps")
     caps, thresholds = [], []
@@ -365,12 +390,13 @@ def _colors_from(f: _Fields) -> ColorModel:
         thresholds.append(c.number("threshold", 1e-6, 1e6))
     bg = f._get("background")
     if not isinstance(bg, list) or not bg or not all(isinstance(b, dict) for b in bg):
-        raise InputError(f"{f.where}.background: must be one or more [[colors.background]] "
-                         "tables")
-    background = [_gaussian_from(_Fields(b, f"{f.where}.background[{i}]"))
-                  for i, b in enumerate(bg)]
-    return ColorModel(space, tuple(caps), np.array(thresholds), tuple(background),
-                      min_value=min_value)
+        raise InputError(f"{f.where}.background: must be one or more [[colors.background]] tables")
+    background = [
+        _gaussian_from(_Fields(b, f"{f.where}.background[{i}]")) for i, b in enumerate(bg)
+    ]
+    return ColorModel(
+        space, tuple(caps), np.array(thresholds), tuple(background), min_value=min_value
+    )
 
 
 def save_glove(glove: GloveProfile, path: str | Path) -> None:
@@ -401,8 +427,11 @@ class _Fields:
 
     def vector(self, key: str, n: int) -> np.ndarray:
         v = self._get(key)
-        if (not isinstance(v, list) or len(v) != n
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+        if (
+            not isinstance(v, list)
+            or len(v) != n
+            or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        ):
             raise InputError(f"{self.where}.{key}: must be a list of {n} numbers, got {v!r}")
         a = np.array(v, dtype=np.float64)
         if not np.all(np.isfinite(a)):
@@ -433,8 +462,10 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         raise InputError(f"{where}: format must be '{FORMAT_NAME}'; is this a glove profile?")
     version = f.number("version")
     if version != FORMAT_VERSION:
-        raise InputError(f"{where}: version {version:g} is not supported (this imageglove "
-                         f"reads version {FORMAT_VERSION})")
+        raise InputError(
+            f"{where}: version {version:g} is not supported (this imageglove "
+            f"reads version {FORMAT_VERSION})"
+        )
     handedness = f.text("hand")
     if handedness not in ("right", "left"):
         raise InputError(f"{where}.hand: must be 'right' or 'left', got {handedness!r}")
@@ -455,7 +486,7 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         try:
             colors.append(_hex_to_rgb(caps.text(name)))
         except ValueError:
-            raise InputError(f"{where}.caps.{name}: must be a colour like \"#d8262a\"") from None
+            raise InputError(f'{where}.caps.{name}: must be a colour like "#d8262a"') from None
     digits_t = f.table_("digits")
     sign = handedness_sign(handedness)  # type: ignore[arg-type]
     digits = []
@@ -465,46 +496,72 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         x, z = d.vector("axis_x", 3), d.vector("axis_z", 3)
         for key, v in (("axis_x", x), ("axis_z", z)):
             if abs(np.linalg.norm(v) - 1.0) > 1e-3:
-                raise InputError(f"{d.where}.{key}: must be a unit vector (length "
-                                 f"{np.linalg.norm(v):.4f})")
+                raise InputError(
+                    f"{d.where}.{key}: must be a unit vector (length {np.linalg.norm(v):.4f})"
+                )
         if abs(float(np.dot(x, z))) > 1e-3:
-            raise InputError(f"{d.where}: axis_x and axis_z must be perpendicular "
-                             f"(dot product {np.dot(x, z):.4f})")
+            raise InputError(
+                f"{d.where}: axis_x and axis_z must be perpendicular "
+                f"(dot product {np.dot(x, z):.4f})"
+            )
         lengths = d.vector("lengths_mm", 3)
         if np.any(lengths < 3.0) or np.any(lengths > 150.0):
-            raise InputError(f"{d.where}.lengths_mm: each link must be 3-150 mm, "
-                             f"got {lengths.tolist()}")
+            raise InputError(
+                f"{d.where}.lengths_mm: each link must be 3-150 mm, got {lengths.tolist()}"
+            )
         lim_raw = d._get("limits_deg")
         if not isinstance(lim_raw, list) or len(lim_raw) != 4:
             raise InputError(f"{d.where}.limits_deg: must be four [min, max] pairs")
-        lim = np.stack([_Fields({"pair": p}, f"{d.where}.limits_deg[{i}]").vector("pair", 2)
-                        for i, p in enumerate(lim_raw)])
+        lim = np.stack(
+            [
+                _Fields({"pair": p}, f"{d.where}.limits_deg[{i}]").vector("pair", 2)
+                for i, p in enumerate(lim_raw)
+            ]
+        )
         if np.any(lim[:, 0] > lim[:, 1]) or np.any(np.abs(lim) > 180.0):
-            raise InputError(f"{d.where}.limits_deg: each pair must be [min, max] with "
-                             f"min <= max, within ±180°, got {lim.tolist()}")
+            raise InputError(
+                f"{d.where}.limits_deg: each pair must be [min, max] with "
+                f"min <= max, within ±180°, got {lim.tolist()}"
+            )
         cp = d.table_("coupling")
-        coupling = Coupling(cp.number("alpha"), cp.number("beta"), cp.number("gamma"),
-                            cp.number("delta", 0.0, 3.0))
+        coupling = Coupling(
+            cp.number("alpha"), cp.number("beta"), cp.number("gamma"), cp.number("delta", 0.0, 3.0)
+        )
         radius = d.number("radius_mm", 2.0, 30.0)
         cap_r = d.number("cap_radius_mm", 2.0, 40.0)
         T = np.eye(4)
         T[:3, :3] = _frame(x, z)
         T[:3, 3] = base
-        digits.append(DigitModel(name, T, lengths, np.radians(lim), coupling, sign,
-                                 radius_mm=radius, cap_radius_mm=cap_r))
-    return GloveProfile(hand=HandModel(handedness, tuple(digits)),  # type: ignore[arg-type]
-                        marker=marker, cap_colors_rgb=np.array(colors, dtype=np.uint8),
-                        hand_length_mm=hand_length, palm_size_mm=(float(palm[0]),
-                                                                  float(palm[1])),
-                        wrist_palm_mm=wrist,
-                        colors=_colors_from(f.table_("colors")) if "colors" in data else None)
+        digits.append(
+            DigitModel(
+                name,
+                T,
+                lengths,
+                np.radians(lim),
+                coupling,
+                sign,
+                radius_mm=radius,
+                cap_radius_mm=cap_r,
+            )
+        )
+    return GloveProfile(
+        hand=HandModel(handedness, tuple(digits)),  # type: ignore[arg-type]
+        marker=marker,
+        cap_colors_rgb=np.array(colors, dtype=np.uint8),
+        hand_length_mm=hand_length,
+        palm_size_mm=(float(palm[0]), float(palm[1])),
+        wrist_palm_mm=wrist,
+        colors=_colors_from(f.table_("colors")) if "colors" in data else None,
+    )
 
 
 def load_glove(path: str | Path) -> GloveProfile:
     p = Path(path)
     if not p.is_file():
-        raise InputError(f"{p}: glove profile not found; create one with "
-                         "'imageglove glove init --hand right --out glove.toml'")
+        raise InputError(
+            f"{p}: glove profile not found; create one with "
+            "'imageglove glove init --hand right --out glove.toml'"
+        )
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:

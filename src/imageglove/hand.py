@@ -67,8 +67,13 @@ class Coupling:
         return self.delta * np.asarray(theta2, dtype=np.float64)
 
 
-def s_curve_coupling(flexion1_max_rad: float, theta2_max_rad: float, *,
-                     start_slope: float = 0.5, delta: float = 2.0 / 3.0) -> Coupling:
+def s_curve_coupling(
+    flexion1_max_rad: float,
+    theta2_max_rad: float,
+    *,
+    start_slope: float = 0.5,
+    delta: float = 2.0 / 3.0,
+) -> Coupling:
     """A coupling whose S-curve runs from (0, 0) to (θ2_max, flexion1_max).
 
     In normalised units u = θ2/θ2_max the curve is ``f(u) = a u³ + b u² + c u`` with its
@@ -134,8 +139,9 @@ class DigitModel:
         """Angles clipped to this digit's joint limits, shape preserved."""
         return np.clip(angles_rad, self.limits_rad[:, 0], self.limits_rad[:, 1])
 
-    def coupled_angles(self, theta2: np.ndarray, abduction_rad: float | np.ndarray = 0.0
-                       ) -> np.ndarray:
+    def coupled_angles(
+        self, theta2: np.ndarray, abduction_rad: float | np.ndarray = 0.0
+    ) -> np.ndarray:
         """Angles ``(N, 4)`` on the coupling curve for second-flexion values ``theta2 (N,)``,
         with the given abduction (the thesis fixes it at the centre of its range)."""
         t = np.atleast_1d(np.asarray(theta2, dtype=np.float64))
@@ -178,8 +184,9 @@ class DigitModel:
         """Tip (cap centre) in the palm frame, (..., 3) mm."""
         return self.joint_points_palm(angles_rad)[..., 3, :]
 
-    def trajectory_palm(self, samples: int = 64, *, abduction_rad: float = 0.0
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def trajectory_palm(
+        self, samples: int = 64, *, abduction_rad: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The fingertip trajectory r(θ2) of eq. 4.6 sampled over θ2's range.
 
         Returns
@@ -235,8 +242,9 @@ class HandModel:
         height = np.zeros((5, 4))
         reach[:, 1:] = np.cumsum(L * np.cos(cum), axis=-1)
         height[:, 1:] = np.cumsum(L * np.sin(cum), axis=-1)
-        p = np.stack([np.cos(th0)[:, None] * reach, np.sin(th0)[:, None] * reach, height],
-                     axis=-1)  # (5, 4, 3) base frames
+        p = np.stack(
+            [np.cos(th0)[:, None] * reach, np.sin(th0)[:, None] * reach, height], axis=-1
+        )  # (5, 4, 3) base frames
         return np.einsum("dij,dkj->dki", self._R_palm_base, p) + self._t_palm_base[:, None, :]
 
     def tips_palm(self, angles_rad: np.ndarray) -> np.ndarray:

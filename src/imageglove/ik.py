@@ -61,16 +61,20 @@ def damping_weights(digit: DigitModel, theta2_rad: float) -> tuple[float, float,
     return _weights(3.0 * c.alpha, 2.0 * c.beta, c.gamma, c.delta, theta2_rad)
 
 
-def _weights(a3: float, b2: float, g: float, delta: float, t: float
-             ) -> tuple[float, float, float]:
+def _weights(a3: float, b2: float, g: float, delta: float, t: float) -> tuple[float, float, float]:
     slope = max((a3 * t + b2) * t + g, 0.05)
     d = max(delta, 0.05)
     m = max(slope, 1.0, d)
     return slope / m, 1.0 / m, d / m
 
 
-def solve_ccd(digit: DigitModel, goal_palm: np.ndarray, start_rad: np.ndarray, *,
-              options: CCDOptions = CCDOptions()) -> IKResult:
+def solve_ccd(
+    digit: DigitModel,
+    goal_palm: np.ndarray,
+    start_rad: np.ndarray,
+    *,
+    options: CCDOptions = CCDOptions(),
+) -> IKResult:
     """Angles that put the digit's tip at ``goal_palm``.
 
     Parameters
@@ -101,8 +105,7 @@ def solve_ccd(digit: DigitModel, goal_palm: np.ndarray, start_rad: np.ndarray, *
         c, s_ = math.cos(th0), math.sin(th0)
         return c * gx + s_ * gy, gz, -s_ * gx + c * gy  # reach, height, out of plane
 
-    def chain(q1: float, q2: float, q3: float) -> tuple[float, float, float, float, float,
-                                                         float]:
+    def chain(q1: float, q2: float, q3: float) -> tuple[float, float, float, float, float, float]:
         """Joint 2, joint 3 and tip in the flexion plane (joint 1 is the origin)."""
         p2 = q1 + q2
         x1, y1 = L1 * math.cos(q1), L1 * math.sin(q1)
@@ -151,5 +154,4 @@ def solve_ccd(digit: DigitModel, goal_palm: np.ndarray, start_rad: np.ndarray, *
                 best = d
                 rg, hg, og = nrg, nhg, nog
                 og2 = og * og
-    return IKResult(angles_rad=np.array(a), residual_mm=best, iterations=it,
-                    converged=best <= tol)
+    return IKResult(angles_rad=np.array(a), residual_mm=best, iterations=it, converged=best <= tol)

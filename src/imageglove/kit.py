@@ -94,8 +94,7 @@ class Box:
 
     def bounds(self) -> tuple[float, float, float, float]:
         e = self.line_mm / 2.0 if self.stroke is not None else 0.0
-        return (self.x_mm - e, self.y_mm - e, self.x_mm + self.w_mm + e,
-                self.y_mm + self.h_mm + e)
+        return (self.x_mm - e, self.y_mm - e, self.x_mm + self.w_mm + e, self.y_mm + self.h_mm + e)
 
     def moved(self, dx: float, dy: float) -> Box:
         return replace(self, x_mm=self.x_mm + dx, y_mm=self.y_mm + dy)
@@ -111,12 +110,15 @@ class Cells:
 
     def bounds(self) -> tuple[float, float, float, float]:
         r = np.asarray(self.rects_mm, dtype=np.float64).reshape(-1, 4)
-        return (float(r[:, 0].min()), float(r[:, 1].min()),
-                float((r[:, 0] + r[:, 2]).max()), float((r[:, 1] + r[:, 3]).max()))
+        return (
+            float(r[:, 0].min()),
+            float(r[:, 1].min()),
+            float((r[:, 0] + r[:, 2]).max()),
+            float((r[:, 1] + r[:, 3]).max()),
+        )
 
     def moved(self, dx: float, dy: float) -> Cells:
-        return replace(self, rects_mm=tuple((x + dx, y + dy, w, h)
-                                            for x, y, w, h in self.rects_mm))
+        return replace(self, rects_mm=tuple((x + dx, y + dy, w, h) for x, y, w, h in self.rects_mm))
 
 
 @dataclass(frozen=True)
@@ -134,12 +136,21 @@ class Segment:
 
     def bounds(self) -> tuple[float, float, float, float]:
         e = self.line_mm / 2.0
-        return (min(self.x0_mm, self.x1_mm) - e, min(self.y0_mm, self.y1_mm) - e,
-                max(self.x0_mm, self.x1_mm) + e, max(self.y0_mm, self.y1_mm) + e)
+        return (
+            min(self.x0_mm, self.x1_mm) - e,
+            min(self.y0_mm, self.y1_mm) - e,
+            max(self.x0_mm, self.x1_mm) + e,
+            max(self.y0_mm, self.y1_mm) + e,
+        )
 
     def moved(self, dx: float, dy: float) -> Segment:
-        return replace(self, x0_mm=self.x0_mm + dx, y0_mm=self.y0_mm + dy,
-                       x1_mm=self.x1_mm + dx, y1_mm=self.y1_mm + dy)
+        return replace(
+            self,
+            x0_mm=self.x0_mm + dx,
+            y0_mm=self.y0_mm + dy,
+            x1_mm=self.x1_mm + dx,
+            y1_mm=self.y1_mm + dy,
+        )
 
 
 @dataclass(frozen=True)
@@ -186,8 +197,12 @@ class Label:
 
     def bounds(self) -> tuple[float, float, float, float]:
         s = self.size_pt * _PT_MM
-        return (self.left_mm, self.y_mm - 0.75 * s, self.left_mm + self.width_mm,
-                self.y_mm + 0.25 * s)
+        return (
+            self.left_mm,
+            self.y_mm - 0.75 * s,
+            self.left_mm + self.width_mm,
+            self.y_mm + 0.25 * s,
+        )
 
     def moved(self, dx: float, dy: float) -> Label:
         return replace(self, x_mm=self.x_mm + dx, y_mm=self.y_mm + dy)
@@ -238,14 +253,23 @@ class _Typesetter:
         self._pdf.set_font(_FONT, "B" if bold else "", size_pt)
         return float(self._pdf.get_string_width(text))
 
-    def label(self, x: float, y: float, text: str, size_pt: float, *, bold: bool = False,
-              align: Literal["left", "center", "right"] = "left", color: RGB = BLACK,
-              role: str = "") -> Label:
-        return Label(x, y, text, size_pt, self.width_mm(text, size_pt, bold), bold, align,
-                     color, role)
+    def label(
+        self,
+        x: float,
+        y: float,
+        text: str,
+        size_pt: float,
+        *,
+        bold: bool = False,
+        align: Literal["left", "center", "right"] = "left",
+        color: RGB = BLACK,
+        role: str = "",
+    ) -> Label:
+        return Label(
+            x, y, text, size_pt, self.width_mm(text, size_pt, bold), bold, align, color, role
+        )
 
-    def wrap(self, text: str, width_mm: float, size_pt: float, bold: bool = False
-             ) -> list[str]:
+    def wrap(self, text: str, width_mm: float, size_pt: float, bold: bool = False) -> list[str]:
         lines: list[str] = []
         line = ""
         for word in text.split():
@@ -259,9 +283,20 @@ class _Typesetter:
             lines.append(line)
         return lines
 
-    def paragraph(self, x: float, y: float, text: str, width_mm: float, size_pt: float, *,
-                  bold: bool = False, indent: str = "", color: RGB = BLACK,
-                  center: bool = False, leading: float = 1.3) -> tuple[list[Label], float]:
+    def paragraph(
+        self,
+        x: float,
+        y: float,
+        text: str,
+        width_mm: float,
+        size_pt: float,
+        *,
+        bold: bool = False,
+        indent: str = "",
+        color: RGB = BLACK,
+        center: bool = False,
+        leading: float = 1.3,
+    ) -> tuple[list[Label], float]:
         """Wrapped lines whose first baseline is one line below ``y``; returns the labels
         and the y just under the last line. ``indent`` (e.g. a bullet) hangs; ``center``
         centres each line in ``width_mm``."""
@@ -273,8 +308,11 @@ class _Typesetter:
             if k == 0 and indent:
                 out.append(self.label(x, y, indent, size_pt, bold=bold, color=color))
             if center:
-                out.append(self.label(x + width_mm / 2.0, y, line, size_pt, bold=bold,
-                                      align="center", color=color))
+                out.append(
+                    self.label(
+                        x + width_mm / 2.0, y, line, size_pt, bold=bold, align="center", color=color
+                    )
+                )
             else:
                 out.append(self.label(x + hang, y, line, size_pt, bold=bold, color=color))
         return out, y + 0.3 * step
@@ -294,8 +332,7 @@ class _Block:
     what: str
 
 
-def _cells_from_bits(white: np.ndarray, x0: float, y0: float, cell: float,
-                     role: str) -> Cells:
+def _cells_from_bits(white: np.ndarray, x0: float, y0: float, cell: float, role: str) -> Cells:
     """Black cells of a bit image (True = white) as row runs, top-left at (x0, y0) mm."""
     rects = []
     for r, row in enumerate(np.asarray(white, dtype=bool)):
@@ -330,13 +367,19 @@ def _marker_block(glove: GloveProfile, ts: _Typesetter, width: float) -> _Block:
         Box(x0, 0.0, paper, paper, stroke=GREY, line_mm=0.3, dash_mm=2.0, role="cut-line"),
         _cells_from_bits(bits, x0 + q, q, s / bits.shape[0], "marker"),
     ]
-    caption = (f"Palm marker: {spec.dictionary} id {spec.marker_id}, black square "
-               f"{s:.1f} mm. Cut along the dashed line, keep the white border, glue it flat "
-               "on thin card.")
+    caption = (
+        f"Palm marker: {spec.dictionary} id {spec.marker_id}, black square "
+        f"{s:.1f} mm. Cut along the dashed line, keep the white border, glue it flat "
+        "on thin card."
+    )
     labels, bottom = ts.paragraph(0.0, paper + 1.0, caption, width, 9, center=True)
     shapes += labels
-    return _Block(max(width, paper), bottom, tuple(shapes),
-                  f"the palm marker ({s:g} mm, {paper:g} mm with its white border)")
+    return _Block(
+        max(width, paper),
+        bottom,
+        tuple(shapes),
+        f"the palm marker ({s:g} mm, {paper:g} mm with its white border)",
+    )
 
 
 def _scale_block(ts: _Typesetter, width: float) -> _Block:
@@ -356,10 +399,12 @@ def _scale_block(ts: _Typesetter, width: float) -> _Block:
         if mm % 10 == 0:
             shapes.append(ts.label(rx + mm, top + 9.5, str(mm), 7, align="center"))
     shapes.append(ts.label(rx + RULER_MM, top + 14.0, "mm", 7, align="right"))
-    note = ("Check the print before cutting: the square's sides and the ruler must measure "
-            "50.0 mm and 100 mm. If they do not, print again at 100 % ('actual size', no "
-            "'fit to page'); a marker printed at the wrong size puts the hand at the wrong "
-            "distance.")
+    note = (
+        "Check the print before cutting: the square's sides and the ruler must measure "
+        "50.0 mm and 100 mm. If they do not, print again at 100 % ('actual size', no "
+        "'fit to page'); a marker printed at the wrong size puts the hand at the wrong "
+        "distance."
+    )
     labels, bottom = ts.paragraph(rx, top + 18.0, note, RULER_MM, 8)
     shapes += labels
     w = max(rx + RULER_MM + 2.0, width)
@@ -384,8 +429,9 @@ def cap_color_warnings(cap_colors_rgb: np.ndarray) -> list[str]:
     out = []
     for name, (h, s, v) in zip(DIGITS, hsv, strict=True):
         if s < 0.45 or v < 50:
-            out.append(f"the {name} cap's colour is too grey or dark to be told from the "
-                       "cloth and shadows")
+            out.append(
+                f"the {name} cap's colour is too grey or dark to be told from the cloth and shadows"
+            )
         elif 10.0 <= h <= 45.0:
             out.append(f"the {name} cap's hue ({h:.0f} deg) is among skin, orange and brown")
     for i in range(len(hsv)):
@@ -393,13 +439,15 @@ def cap_color_warnings(cap_colors_rgb: np.ndarray) -> list[str]:
             d = abs(hsv[i][0] - hsv[j][0]) % 360.0
             d = min(d, 360.0 - d)
             if d < 30.0 and min(hsv[i][1], hsv[j][1]) >= 0.45:
-                out.append(f"the {DIGITS[i]} and {DIGITS[j]} caps are only {d:.0f} deg apart "
-                           "in hue")
+                out.append(
+                    f"the {DIGITS[i]} and {DIGITS[j]} caps are only {d:.0f} deg apart in hue"
+                )
     return out
 
 
-def _swatch_block(glove: GloveProfile, ts: _Typesetter, width: float,
-                  warnings: Sequence[str]) -> _Block:
+def _swatch_block(
+    glove: GloveProfile, ts: _Typesetter, width: float, warnings: Sequence[str]
+) -> _Block:
     shapes: list[Shape] = [ts.label(0.0, 5.0, "Cap colours", 12, bold=True)]
     gap = 4.0
     w = (width - gap * (len(DIGITS) - 1)) / len(DIGITS)
@@ -410,8 +458,11 @@ def _swatch_block(glove: GloveProfile, ts: _Typesetter, width: float,
         color: RGB = (int(rgb[0]), int(rgb[1]), int(rgb[2]))
         shapes.append(Box(x, top, w, h, fill=color, stroke=None, role=f"swatch:{name}"))
         shapes.append(ts.label(x + w / 2, top + h + 5.0, name, 9, bold=True, align="center"))
-        shapes.append(ts.label(x + w / 2, top + h + 9.5, "#{:02x}{:02x}{:02x}".format(*color),
-                               8, align="center"))
+        shapes.append(
+            ts.label(
+                x + w / 2, top + h + 9.5, "#{:02x}{:02x}{:02x}".format(*color), 8, align="center"
+            )
+        )
     y = top + h + 11.0
     advice = [
         "Matte paper, felt or cloth: gloss and tape shine white under a lamp and lose "
@@ -428,14 +479,16 @@ def _swatch_block(glove: GloveProfile, ts: _Typesetter, width: float,
         labels, y = ts.paragraph(0.0, y, text, width, 8.5, indent="-  ")
         shapes += labels
     for text in warnings:
-        labels, y = ts.paragraph(0.0, y, "Your profile: " + text + ".", width, 8.5,
-                                 indent="!  ", color=WARN)
+        labels, y = ts.paragraph(
+            0.0, y, "Your profile: " + text + ".", width, 8.5, indent="!  ", color=WARN
+        )
         shapes += labels
     return _Block(width, y, tuple(shapes), "the cap swatches")
 
 
-def board_shapes(board: CalibrationBoard, x0: float, y0: float, *, turned: bool = False
-                 ) -> list[Shape]:
+def board_shapes(
+    board: CalibrationBoard, x0: float, y0: float, *, turned: bool = False
+) -> list[Shape]:
     """The board's squares and (ChArUco) markers as vector cells, top-left at (x0, y0) mm.
 
     Squares are black where ``(row + col)`` is even (OpenCV's and ``board.image``'s
@@ -447,22 +500,28 @@ def board_shapes(board: CalibrationBoard, x0: float, y0: float, *, turned: bool 
     sq = board.square_mm
     bh = board.size_mm[1]
 
-    def place(rects: Iterable[tuple[float, float, float, float]]
-              ) -> tuple[tuple[float, float, float, float], ...]:
+    def place(
+        rects: Iterable[tuple[float, float, float, float]],
+    ) -> tuple[tuple[float, float, float, float], ...]:
         if turned:  # board (x, y) → page (x0 + bh - y, y0 + x)
             return tuple((x0 + bh - y - h, y0 + x, h, w) for x, y, w, h in rects)
         return tuple((x0 + x, y0 + y, w, h) for x, y, w, h in rects)
 
-    squares = [(c * sq, r * sq, sq, sq) for r in range(board.squares_y)
-               for c in range(board.squares_x) if (r + c) % 2 == 0]
+    squares = [
+        (c * sq, r * sq, sq, sq)
+        for r in range(board.squares_y)
+        for c in range(board.squares_x)
+        if (r + c) % 2 == 0
+    ]
     shapes: list[Shape] = [Cells(place(squares), BLACK, "board")]
     if board.kind == "charuco":
         cvb = board.cv_board()
         d = cvb.getDictionary()
         n = int(d.markerSize) + 2
         rects: list[tuple[float, float, float, float]] = []
-        for marker_id, corners in zip(np.asarray(cvb.getIds()).ravel(), cvb.getObjPoints(),
-                                      strict=True):
+        for marker_id, corners in zip(
+            np.asarray(cvb.getIds()).ravel(), cvb.getObjPoints(), strict=True
+        ):
             p = np.asarray(corners, dtype=np.float64).reshape(4, 3)[:, :2]
             # Corners run top-left, top-right, bottom-right, bottom-left, axis-aligned.
             left, top = p[0]
@@ -473,8 +532,7 @@ def board_shapes(board: CalibrationBoard, x0: float, y0: float, *, turned: bool 
     return shapes
 
 
-def _board_page(board: CalibrationBoard, ts: _Typesetter, size: tuple[float, float]
-                ) -> Page:
+def _board_page(board: CalibrationBoard, ts: _Typesetter, size: tuple[float, float]) -> Page:
     W, H = size
     inner_w, inner_h = W - 2 * MARGIN_MM, H - 2 * MARGIN_MM
     title = ts.label(MARGIN_MM, MARGIN_MM + 5.0, "Camera calibration board", 14, bold=True)
@@ -482,12 +540,14 @@ def _board_page(board: CalibrationBoard, ts: _Typesetter, size: tuple[float, flo
     top = MARGIN_MM + 10.0
 
     def caption(turned: bool) -> tuple[str, float]:
-        text = (f"{board.describe()}: {bw:g} x {bh:g} mm"
-                + (", printed turned a quarter turn to fit the sheet" if turned else "")
-                + f". Glue it flat on stiff card or foam board; check that "
-                f"{board.squares_x} squares measure {bw:g} mm. Then photograph it from many "
-                "angles and distances with the webcam: imageglove calibrate camera --board "
-                f"{board.spec()}")
+        text = (
+            f"{board.describe()}: {bw:g} x {bh:g} mm"
+            + (", printed turned a quarter turn to fit the sheet" if turned else "")
+            + f". Glue it flat on stiff card or foam board; check that "
+            f"{board.squares_x} squares measure {bw:g} mm. Then photograph it from many "
+            "angles and distances with the webcam: imageglove calibrate camera --board "
+            f"{board.spec()}"
+        )
         lines = ts.wrap(text, inner_w, 9)
         return text, len(lines) * 9 * _PT_MM * 1.3 + 3.0
 
@@ -500,7 +560,8 @@ def _board_page(board: CalibrationBoard, ts: _Typesetter, size: tuple[float, flo
         raise InputError(
             f"the calibration board ({board.describe()}) is {bw:g} x {bh:g} mm; on "
             f"{_paper_name(size)} paper it must fit {inner_w:g} x {room:.0f} mm (either "
-            "way round): use smaller squares or fewer of them (--board)")
+            "way round): use smaller squares or fewer of them (--board)"
+        )
     pw, ph = (bh, bw) if turned else (bw, bh)
     x0 = MARGIN_MM + (inner_w - pw) / 2.0
     shapes: list[Shape] = [title, *board_shapes(board, x0, top, turned=turned)]
@@ -519,8 +580,7 @@ def _paper_name(size: tuple[float, float]) -> str:
 # --------------------------------------------------------------------------- guide
 
 
-def _hand_diagram(glove: GloveProfile, ts: _Typesetter, box_w: float, box_h: float
-                  ) -> _Block:
+def _hand_diagram(glove: GloveProfile, ts: _Typesetter, box_w: float, box_h: float) -> _Block:
     """The palm as the camera sees it (marker readable), to scale: palm outline, digits
     straight, caps in their colours and the marker where the profile puts it."""
     zero = np.zeros(4)
@@ -531,8 +591,14 @@ def _hand_diagram(glove: GloveProfile, ts: _Typesetter, box_w: float, box_h: flo
     s = glove.marker.size_mm
     q = QUIET_ZONE_RATIO * s
     arrow = 0.3 * s  # the "top" arrow above the marker
-    corners = np.array([[-pw / 2, wrist_y - 15.0], [pw / 2, wrist_y + pl],
-                        [-s / 2 - q, -s / 2 - q], [s / 2 + q, s / 2 + q + arrow]])
+    corners = np.array(
+        [
+            [-pw / 2, wrist_y - 15.0],
+            [pw / 2, wrist_y + pl],
+            [-s / 2 - q, -s / 2 - q],
+            [s / 2 + q, s / 2 + q + arrow],
+        ]
+    )
     pts = np.vstack([*chains, corners])
     lo = pts.min(axis=0) - r_max
     hi = pts.max(axis=0) + r_max
@@ -545,8 +611,18 @@ def _hand_diagram(glove: GloveProfile, ts: _Typesetter, box_w: float, box_h: flo
     cloth: RGB = (205, 205, 205)
     shapes: list[Shape] = []
     x, y = at(np.array([-pw / 2, wrist_y + pl]))
-    shapes.append(Box(x, y, pw * scale, pl * scale, fill=cloth, stroke=None,
-                      corner_mm=0.25 * pw * scale, role="diagram-palm"))
+    shapes.append(
+        Box(
+            x,
+            y,
+            pw * scale,
+            pl * scale,
+            fill=cloth,
+            stroke=None,
+            corner_mm=0.25 * pw * scale,
+            role="diagram-palm",
+        )
+    )
     x, y = at(np.array([-0.4 * pw, wrist_y]))
     shapes.append(Box(x, y, 0.8 * pw * scale, 15.0 * scale, fill=cloth, stroke=None))
     for d, chain in zip(glove.hand.digits, chains, strict=True):
@@ -565,17 +641,24 @@ def _hand_diagram(glove: GloveProfile, ts: _Typesetter, box_w: float, box_h: flo
     for k, (d, chain) in enumerate(zip(glove.hand.digits, chains, strict=True)):
         cx, cy = at(chain[-1])
         c = glove.cap_colors_rgb[k]
-        shapes.append(Disc(cx, cy, d.cap_radius_mm * scale, fill=(int(c[0]), int(c[1]),
-                                                                   int(c[2])),
-                           stroke=None, role=f"diagram-cap:{d.name}"))
+        shapes.append(
+            Disc(
+                cx,
+                cy,
+                d.cap_radius_mm * scale,
+                fill=(int(c[0]), int(c[1]), int(c[2])),
+                stroke=None,
+                role=f"diagram-cap:{d.name}",
+            )
+        )
     # The marker: white paper, a black square with a white centre (not a real code, so a
     # detector reading this page finds only the real marker).
     x, y = at(np.array([-s / 2 - q, s / 2 + q]))
-    shapes.append(Box(x, y, (s + 2 * q) * scale, (s + 2 * q) * scale, fill=WHITE,
-                      stroke=GREY, line_mm=0.2))
+    shapes.append(
+        Box(x, y, (s + 2 * q) * scale, (s + 2 * q) * scale, fill=WHITE, stroke=GREY, line_mm=0.2)
+    )
     x, y = at(np.array([-s / 2, s / 2]))
-    shapes.append(Box(x, y, s * scale, s * scale, fill=BLACK, stroke=None,
-                      role="diagram-marker"))
+    shapes.append(Box(x, y, s * scale, s * scale, fill=BLACK, stroke=None, role="diagram-marker"))
     x, y = at(np.array([-s / 4, s / 4]))
     shapes.append(Box(x, y, s / 2 * scale, s / 2 * scale, fill=WHITE, stroke=None))
     # Where the marker goes and which way up.
@@ -591,8 +674,10 @@ def _hand_diagram(glove: GloveProfile, ts: _Typesetter, box_w: float, box_h: flo
     shapes.append(Segment(xa, ya, xb, ya, stroke=GREY, line_mm=0.3, dash_mm=1.5))
     side = "right" if glove.handedness == "right" else "left"
     bottom = (hi[1] - lo[1]) * scale
-    caption = (f"Your {side} palm as the camera sees it, to scale: the marker low on the "
-               "palm, its top toward the fingers; dashed: the wrist crease.")
+    caption = (
+        f"Your {side} palm as the camera sees it, to scale: the marker low on the "
+        "palm, its top toward the fingers; dashed: the wrist crease."
+    )
     labels, end = ts.paragraph(0.0, bottom + 1.0, caption, box_w, 8, center=True)
     shapes += labels
     return _Block(box_w, end, tuple(shapes), "the hand diagram")
@@ -603,50 +688,60 @@ def _guide_page(glove: GloveProfile, ts: _Typesetter, size: tuple[float, float])
     inner_w = W - 2 * MARGIN_MM
     spec = glove.marker
     q = QUIET_ZONE_RATIO * spec.size_mm
-    shapes: list[Shape] = [ts.label(MARGIN_MM, MARGIN_MM + 5.0, "Making the glove", 14,
-                                    bold=True)]
+    shapes: list[Shape] = [ts.label(MARGIN_MM, MARGIN_MM + 5.0, "Making the glove", 14, bold=True)]
     diagram_w = 64.0
     text_w = inner_w - diagram_w - 6.0
     diagram = _hand_diagram(glove, ts, diagram_w, 125.0)
     dx = MARGIN_MM + inner_w - diagram_w
     shapes += [s.moved(dx, MARGIN_MM + 10.0) for s in diagram.shapes]
-    caps = ", ".join(f"{n} {'#{:02x}{:02x}{:02x}'.format(*(int(v) for v in c))}"
-                     for n, c in zip(DIGITS, glove.cap_colors_rgb, strict=True))
+    caps = ", ".join(
+        f"{n} {'#{:02x}{:02x}{:02x}'.format(*(int(v) for v in c))}"
+        for n, c in zip(DIGITS, glove.cap_colors_rgb, strict=True)
+    )
     sections: list[tuple[str, list[str]]] = [
-        ("What you need", [
-            "A thin, close-fitting cloth glove in a plain, matte, light colour (white or "
-            "light grey cotton), no pattern or print.",
-            "Five caps' worth of matte coloured paper, felt or cloth, one colour per "
-            f"finger: {caps} (the swatches in this kit).",
-            "This kit printed at 100 %, thin card (a cereal box), a glue stick, scissors, "
-            "and thread or fabric glue.",
-        ]),
-        ("Steps", [
-            "1. Measure the 50 mm square and the ruler. If they are off, print again at "
-            "100 % ('actual size').",
-            f"2. Cut out the marker along the dashed line, keeping its {q:g} mm white border. "
-            "Glue it flat on thin card, then cut the card to the same outline.",
-            "3. Put the glove on. Fix the marker card on the palm, low and centred, "
-            "between the base of the thumb and the little finger's side, the way up in the "
-            "drawing: its printed top toward the fingers (thesis fig. 4.3). Low on the palm, "
-            "bending fingers cover it least and it does not hinder them.",
-            "4. Make the caps: a strip of each colour rolled into a tube over the fingertip, "
-            "covering the tip and the last segment up to its crease, closed over the end. "
-            "Glue or sew it to the glove so it cannot slip or turn.",
-            f"5. Write the marker into your profile if it differs: {spec.dictionary} id "
-            f"{spec.marker_id}, size_mm = {spec.size_mm:g} (imageglove glove init).",
-            "6. Print the calibration board, glue it flat on stiff card and calibrate the "
-            "camera; then let imageglove calibrate colors learn your caps under your light.",
-        ]),
-        ("Avoid", [
-            "Glossy tape, shiny paper or satin for the caps: highlights read as white.",
-            "Caps the colour of skin, of the glove or of the background behind the hand.",
-            "Covering the marker: no sleeve, strap, fingers or hair over it or its white "
-            "border.",
-            "Wrinkles, curls or bubbles in the marker paper: glue it on card; a bent marker "
-            "gives a wrong pose.",
-            f"A resized print: the marker's black square must measure {spec.size_mm:g} mm.",
-        ]),
+        (
+            "What you need",
+            [
+                "A thin, close-fitting cloth glove in a plain, matte, light colour (white or "
+                "light grey cotton), no pattern or print.",
+                "Five caps' worth of matte coloured paper, felt or cloth, one colour per "
+                f"finger: {caps} (the swatches in this kit).",
+                "This kit printed at 100 %, thin card (a cereal box), a glue stick, scissors, "
+                "and thread or fabric glue.",
+            ],
+        ),
+        (
+            "Steps",
+            [
+                "1. Measure the 50 mm square and the ruler. If they are off, print again at "
+                "100 % ('actual size').",
+                f"2. Cut out the marker along the dashed line, keeping its {q:g} mm white border. "
+                "Glue it flat on thin card, then cut the card to the same outline.",
+                "3. Put the glove on. Fix the marker card on the palm, low and centred, "
+                "between the base of the thumb and the little finger's side, the way up in the "
+                "drawing: its printed top toward the fingers (thesis fig. 4.3). Low on the palm, "
+                "bending fingers cover it least and it does not hinder them.",
+                "4. Make the caps: a strip of each colour rolled into a tube over the fingertip, "
+                "covering the tip and the last segment up to its crease, closed over the end. "
+                "Glue or sew it to the glove so it cannot slip or turn.",
+                f"5. Write the marker into your profile if it differs: {spec.dictionary} id "
+                f"{spec.marker_id}, size_mm = {spec.size_mm:g} (imageglove glove init).",
+                "6. Print the calibration board, glue it flat on stiff card and calibrate the "
+                "camera; then let imageglove calibrate colors learn your caps under your light.",
+            ],
+        ),
+        (
+            "Avoid",
+            [
+                "Glossy tape, shiny paper or satin for the caps: highlights read as white.",
+                "Caps the colour of skin, of the glove or of the background behind the hand.",
+                "Covering the marker: no sleeve, strap, fingers or hair over it or its white "
+                "border.",
+                "Wrinkles, curls or bubbles in the marker paper: glue it on card; a bent marker "
+                "gives a wrong pose.",
+                f"A resized print: the marker's black square must measure {spec.size_mm:g} mm.",
+            ],
+        ),
     ]
     y = MARGIN_MM + 10.0
     x = MARGIN_MM
@@ -666,8 +761,9 @@ def _guide_page(glove: GloveProfile, ts: _Typesetter, size: tuple[float, float])
 # --------------------------------------------------------------------------- layout
 
 
-def _flow(blocks: Iterable[_Block], title: str, ts: _Typesetter,
-          size: tuple[float, float]) -> list[Page]:
+def _flow(
+    blocks: Iterable[_Block], title: str, ts: _Typesetter, size: tuple[float, float]
+) -> list[Page]:
     """Blocks top to bottom, centred, onto as many pages as they need."""
     W, H = size
     inner_w, inner_h = W - 2 * MARGIN_MM, H - 2 * MARGIN_MM
@@ -687,8 +783,13 @@ def _flow(blocks: Iterable[_Block], title: str, ts: _Typesetter,
             raise InputError(
                 f"{b.what} is {b.w:g} x {b.h:.0f} mm but {_paper_name(size)} paper leaves "
                 f"{inner_w:g} x {inner_h - head:g} mm inside its {MARGIN_MM:g} mm margins"
-                + (" (with the white border the marker needs 1.5 times its side: make "
-                   "size_mm smaller in the glove profile)" if "marker" in b.what else ""))
+                + (
+                    " (with the white border the marker needs 1.5 times its side: make "
+                    "size_mm smaller in the glove profile)"
+                    if "marker" in b.what
+                    else ""
+                )
+            )
         if placed and y + b.h > H - MARGIN_MM + 1e-9:
             pages.append(Page(title, tuple(shapes)))
             shapes, y, placed = start(), MARGIN_MM + head, 0
@@ -705,17 +806,21 @@ def _check_inside(pages: Sequence[Page], size: tuple[float, float]) -> None:
     for k, page in enumerate(pages):
         for s in page.shapes:
             x0, y0, x1, y1 = s.bounds()
-            if (x0 < MARGIN_MM - 1e-6 or y0 < MARGIN_MM - 1e-6 or x1 > W - MARGIN_MM + 1e-6
-                    or y1 > H - MARGIN_MM + 1e-6):
+            if (
+                x0 < MARGIN_MM - 1e-6
+                or y0 < MARGIN_MM - 1e-6
+                or x1 > W - MARGIN_MM + 1e-6
+                or y1 > H - MARGIN_MM + 1e-6
+            ):
                 what = s.role or type(s).__name__.lower()
                 raise InputError(
                     f"page {k + 1} ({page.title}): {what} reaches beyond the "
                     f"{MARGIN_MM:g} mm margin of {_paper_name(size)} paper; use a smaller "
-                    "marker or board")
+                    "marker or board"
+                )
 
 
-def build_kit(glove: GloveProfile, board: CalibrationBoard, *, paper: str = "a4"
-              ) -> KitLayout:
+def build_kit(glove: GloveProfile, board: CalibrationBoard, *, paper: str = "a4") -> KitLayout:
     """The kit's pages for ``glove``'s marker and caps and ``board``, on ``paper``.
 
     Pages: palm marker and scale check, cap swatches (one page or more, as they fit), the
@@ -745,8 +850,11 @@ def build_kit(glove: GloveProfile, board: CalibrationBoard, *, paper: str = "a4"
     ts = _Typesetter()
     inner_w = size[0] - 2 * MARGIN_MM
     warnings = cap_color_warnings(glove.cap_colors_rgb)
-    blocks = [_marker_block(glove, ts, inner_w), _scale_block(ts, inner_w),
-              _swatch_block(glove, ts, inner_w, warnings)]
+    blocks = [
+        _marker_block(glove, ts, inner_w),
+        _scale_block(ts, inner_w),
+        _swatch_block(glove, ts, inner_w, warnings),
+    ]
     pages = _flow(blocks, "imageglove kit: palm marker, scale check, cap colours", ts, size)
     pages.append(_board_page(board, ts, size))
     pages.append(_guide_page(glove, ts, size))
@@ -775,9 +883,15 @@ def kit_pdf(layout: KitLayout) -> bytes:
                         path.rectangle(x, y, w, h)
             elif isinstance(s, Box):
                 style = _style(pdf, s.fill, s.stroke, s.line_mm, s.dash_mm)
-                pdf.rect(s.x_mm, s.y_mm, s.w_mm, s.h_mm, style=style,
-                         round_corners=bool(s.corner_mm > 0),
-                         corner_radius=float(s.corner_mm))
+                pdf.rect(
+                    s.x_mm,
+                    s.y_mm,
+                    s.w_mm,
+                    s.h_mm,
+                    style=style,
+                    round_corners=bool(s.corner_mm > 0),
+                    corner_radius=float(s.corner_mm),
+                )
             elif isinstance(s, Disc):
                 style = _style(pdf, s.fill, s.stroke, s.line_mm, 0.0)
                 pdf.circle(s.cx_mm, s.cy_mm, s.r_mm, style=style)
@@ -792,8 +906,7 @@ def kit_pdf(layout: KitLayout) -> bytes:
     return bytes(pdf.output())
 
 
-def _style(pdf: FPDF, fill: RGB | None, stroke: RGB | None, line_mm: float,
-           dash_mm: float) -> str:
+def _style(pdf: FPDF, fill: RGB | None, stroke: RGB | None, line_mm: float, dash_mm: float) -> str:
     """Set fill and stroke; the fpdf2 style string that paints what was set."""
     if fill is not None:
         pdf.set_fill_color(*fill)
@@ -856,8 +969,7 @@ def write_kit(layout: KitLayout, out: str | Path, *, dpi: int = DEFAULT_DPI) -> 
         _write(path, pdf)
         return [path]
     if not (DPI_RANGE[0] <= dpi <= DPI_RANGE[1]):
-        raise InputError(f"--dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, "
-                         f"got {dpi}")
+        raise InputError(f"--dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
     from PIL import Image
 
     paths = png_paths(path, len(layout.pages))

@@ -61,14 +61,16 @@ class LatencyConfig:
 class _Receiver:
     """A thread reading one output as fast as it can, counting what it receives."""
 
-    def __init__(self, name: str,
-                 target: Callable[[threading.Event, Callable[[], None]], None]) -> None:
+    def __init__(
+        self, name: str, target: Callable[[threading.Event, Callable[[], None]], None]
+    ) -> None:
         self.name = name
         self.received = 0
         self.error: str | None = None
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, args=(target,), daemon=True,
-                                        name=f"latency-{name}")
+        self._thread = threading.Thread(
+            target=self._run, args=(target,), daemon=True, name=f"latency-{name}"
+        )
         self._thread.start()
 
     def _count(self) -> None:
@@ -126,8 +128,9 @@ def _ws_receiver(port: int) -> tuple[_Receiver, Callable[[], None]]:
     return rec, lambda: None
 
 
-def _http_receiver(name: str, port: int, path: str, *, is_unit: Callable[[bytes], bool]
-                   ) -> tuple[_Receiver, Callable[[], None]]:
+def _http_receiver(
+    name: str, port: int, path: str, *, is_unit: Callable[[bytes], bool]
+) -> tuple[_Receiver, Callable[[], None]]:
     """Reads a streaming HTTP response line by line; counts the lines ``is_unit`` marks
     (one per message received whole)."""
     conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5.0)
@@ -178,8 +181,7 @@ def _receivers_main(conn: Connection) -> None:
     ws_port, view_port = conn.recv()
     receivers.append(_ws_receiver(ws_port))
     receivers.append(_http_receiver("view", view_port, "/events", is_unit=_is_event))
-    receivers.append(_http_receiver("view-video", view_port, "/video.mjpg",
-                                    is_unit=_is_jpeg_end))
+    receivers.append(_http_receiver("view-video", view_port, "/video.mjpg", is_unit=_is_jpeg_end))
     conn.send("connected")
     conn.recv()  # "stop"
     counts: dict[str, dict[str, Any]] = {}
@@ -204,15 +206,17 @@ def _end(child: Any, conn: Connection) -> None:
 def _summary(stats: SinkStats) -> dict[str, Any]:
     lat = np.array(stats.latency_ms, dtype=np.float64)
     return {
-        "sent": stats.sent, "dropped": stats.dropped,
+        "sent": stats.sent,
+        "dropped": stats.dropped,
         "latency_ms_median": round(float(np.median(lat)), 3) if lat.size else None,
         "latency_ms_p99": round(float(np.percentile(lat, 99)), 3) if lat.size else None,
         "latency_ms_max": round(float(lat.max()), 3) if lat.size else None,
     }
 
 
-def run_latency_bench(config: LatencyConfig = LatencyConfig(), *,
-                      progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+def run_latency_bench(
+    config: LatencyConfig = LatencyConfig(), *, progress: Callable[[str], None] | None = None
+) -> dict[str, Any]:
     """Track ``config.seconds`` of a recording played as a camera with every output on.
 
     Returns the report (docs/benchmark.md, "Latency"): per output ``sent``, ``dropped``,
@@ -233,59 +237,95 @@ def run_latency_bench(config: LatencyConfig = LatencyConfig(), *,
     cv2.setNumThreads(1)
     if progress:
         progress(f"rendering {config.recording_frames} frames of '{config.motion}'")
-    seq = render_sequence(config.motion, camera, glove, frames=config.recording_frames,
-                          seed=config.seed, fps=config.fps)
+    seq = render_sequence(
+        config.motion,
+        camera,
+        glove,
+        frames=config.recording_frames,
+        seed=config.seed,
+        fps=config.fps,
+    )
     tracker = Tracker(camera, glove, options=TrackerOptions(method=config.method))
     frames = int(round(config.seconds * config.fps))
     ctx = multiprocessing.get_context("spawn")
     conn, child_conn = ctx.Pipe()
-    child = ctx.Process(target=_receivers_main, args=(child_conn,), daemon=True,
-                        name="imageglove-latency-receivers")
+    child = ctx.Process(
+        target=_receivers_main, args=(child_conn,), daemon=True, name="imageglove-latency-receivers"
+    )
     child.start()
-    with tempfile.TemporaryDirectory(prefix="imageglove-latency-") as tmp, \
-            contextlib.ExitStack() as stack:
+    with (
+        tempfile.TemporaryDirectory(prefix="imageglove-latency-") as tmp,
+        contextlib.ExitStack() as stack,
+    ):
         stack.callback(_end, child, conn)
         if not conn.poll(30.0):
             raise RuntimeError("the receivers' process did not start")
         osc_port, vmc_port = conn.recv()
         sinks: list[Any] = []
-        for sink in (OscSink("127.0.0.1", osc_port), VmcSink("127.0.0.1", vmc_port, glove=glove),
-                     WebSocketSink(0), LiveView(glove=glove, camera=camera, port=0),
-                     PoseFileSink(Path(tmp) / "poses.jsonl")):
+        for sink in (
+            OscSink("127.0.0.1", osc_port),
+            VmcSink("127.0.0.1", vmc_port, glove=glove),
+            WebSocketSink(0),
+            LiveView(glove=glove, camera=camera, port=0),
+            PoseFileSink(Path(tmp) / "poses.jsonl"),
+        ):
             stack.callback(sink.close)
             sinks.append(sink)
         ws, view = sinks[2], sinks[3]
         conn.send((ws.port, view.port))
         if not conn.poll(30.0) or conn.recv() != "connected":
             raise RuntimeError("the receivers did not connect")
-        cam = stack.enter_context(ReplayCamera.from_images(list(seq.images), fps=config.fps,
-                                                           loop=True))
+        cam = stack.enter_context(
+            ReplayCamera.from_images(list(seq.images), fps=config.fps, loop=True)
+        )
         grabber = stack.enter_context(LatestFrameGrabber(cam))
         if progress:
-            progress(f"tracking {frames} frames live at {config.fps:g} fps with every "
-                     f"output on")
-        summary = run_live(grabber, tracker, sinks=sinks, camera=camera, glove=glove,
-                           draw_overlay=True, max_frames=frames)
+            progress(f"tracking {frames} frames live at {config.fps:g} fps with every output on")
+        summary = run_live(
+            grabber,
+            tracker,
+            sinks=sinks,
+            camera=camera,
+            glove=glove,
+            draw_overlay=True,
+            max_frames=frames,
+        )
         source = grabber.stats()  # now: the camera goes on capturing while we wait
         time.sleep(0.3)  # the last frames reach the receivers
-        outputs = {"file": _summary(sinks[4].stats), "osc": _summary(sinks[0].stats),
-                   "vmc": _summary(sinks[1].stats), "ws": _summary(ws.stats),
-                   "view": _summary(view.stats), "view-video": _summary(view.video_stats)}
+        outputs = {
+            "file": _summary(sinks[4].stats),
+            "osc": _summary(sinks[0].stats),
+            "vmc": _summary(sinks[1].stats),
+            "ws": _summary(ws.stats),
+            "view": _summary(view.stats),
+            "view-video": _summary(view.video_stats),
+        }
         conn.send("stop")
         counts = conn.recv() if conn.poll(30.0) else {}
         for name, got in counts.items():
             if name in outputs:
                 outputs[name].update(got)
     return {
-        "format": FORMAT_NAME, "version": FORMAT_VERSION,
-        "config": {"seconds": config.seconds, "fps": config.fps, "motion": config.motion,
-                   "recording_frames": config.recording_frames, "seed": config.seed,
-                   "method": config.method.value, "threads": 1,
-                   "camera": f"{camera.width}x{camera.height}"},
-        "source": {"captured": source.captured, "processed": source.delivered,
-                   "dropped": source.dropped,
-                   "capture_fps": round(source.capture_fps, 2)
-                   if math.isfinite(source.capture_fps) else None},
+        "format": FORMAT_NAME,
+        "version": FORMAT_VERSION,
+        "config": {
+            "seconds": config.seconds,
+            "fps": config.fps,
+            "motion": config.motion,
+            "recording_frames": config.recording_frames,
+            "seed": config.seed,
+            "method": config.method.value,
+            "threads": 1,
+            "camera": f"{camera.width}x{camera.height}",
+        },
+        "source": {
+            "captured": source.captured,
+            "processed": source.delivered,
+            "dropped": source.dropped,
+            "capture_fps": round(source.capture_fps, 2)
+            if math.isfinite(source.capture_fps)
+            else None,
+        },
         "processing_ms_median": round(summary.processing_ms_median, 3),
         "overlay_ms_median": round(summary.overlay_ms_median, 3),
         "tracked_fps": round(summary.fps, 2),
@@ -308,15 +348,20 @@ def format_report(report: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for name, o in report["outputs"].items():
+
         def ms(v: float | None) -> str:
             return "—" if v is None else f"{v:.2f}"
 
-        lines.append(f"| {name} | {o['sent']} | {o['dropped']} | {o.get('received', '—')} | "
-                     f"{ms(o['latency_ms_median'])} | {ms(o['latency_ms_p99'])} | "
-                     f"{ms(o['latency_ms_max'])} |")
+        lines.append(
+            f"| {name} | {o['sent']} | {o['dropped']} | {o.get('received', '—')} | "
+            f"{ms(o['latency_ms_median'])} | {ms(o['latency_ms_p99'])} | "
+            f"{ms(o['latency_ms_max'])} |"
+        )
     lines.append("")
-    lines.append("latency = a frame's arrival from the camera to its bytes handed to the OS "
-                 "(docs/benchmark.md, 'Latency')")
+    lines.append(
+        "latency = a frame's arrival from the camera to its bytes handed to the OS "
+        "(docs/benchmark.md, 'Latency')"
+    )
     return "\n".join(lines)
 
 

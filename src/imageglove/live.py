@@ -49,10 +49,17 @@ class LiveSummary:
         return (self.frames - 1) / self.wall_s if self.frames > 1 and self.wall_s > 0 else 0.0
 
 
-def run_live(frames: Iterable[Frame], tracker: Tracker, *, sinks: Sequence[PoseSink],
-             camera: CameraModel, glove: GloveProfile, draw_overlay: bool = False,
-             max_frames: int | None = None,
-             on_pose: Callable[[HandPose, Frame], None] | None = None) -> LiveSummary:
+def run_live(
+    frames: Iterable[Frame],
+    tracker: Tracker,
+    *,
+    sinks: Sequence[PoseSink],
+    camera: CameraModel,
+    glove: GloveProfile,
+    draw_overlay: bool = False,
+    max_frames: int | None = None,
+    on_pose: Callable[[HandPose, Frame], None] | None = None,
+) -> LiveSummary:
     """Track every frame the source hands over and send each pose to every sink.
 
     Parameters
@@ -92,8 +99,12 @@ def run_live(frames: Iterable[Frame], tracker: Tracker, *, sinks: Sequence[PoseS
                 drawing.append((time.perf_counter() - t1) * 1e3)
             # a file's frames "arrive" when the loop takes them
             arrival = frame.arrival_s if math.isfinite(frame.arrival_s) else t0
-            out = LiveOutput(record=hand_pose_record(pose), arrival_s=arrival,
-                             image_bgr=frame.image_bgr, overlay_bgr=overlay)
+            out = LiveOutput(
+                record=hand_pose_record(pose),
+                arrival_s=arrival,
+                image_bgr=frame.image_bgr,
+                overlay_bgr=overlay,
+            )
             for sink in sinks:
                 sink.send(out)
             if on_pose is not None:
@@ -108,7 +119,9 @@ def run_live(frames: Iterable[Frame], tracker: Tracker, *, sinks: Sequence[PoseS
     except KeyboardInterrupt:
         stopped = "interrupted"
     return LiveSummary(
-        frames=n, stopped=stopped,
+        frames=n,
+        stopped=stopped,
         processing_ms_median=float(np.median(processing)) if processing else math.nan,
         overlay_ms_median=float(np.median(drawing)) if drawing else math.nan,
-        wall_s=(t_last - t_first) if n > 1 else 0.0)
+        wall_s=(t_last - t_first) if n > 1 else 0.0,
+    )

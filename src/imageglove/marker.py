@@ -177,8 +177,10 @@ class MarkerPose:
         T = np.array(self.T_camera_palm, dtype=np.float64)
         c = np.array(self.corners_px, dtype=np.float64)
         if T.shape != (4, 4) or np.abs(T[3] - _HOMOGENEOUS_ROW).max() > 1e-9:
-            raise InputError("T_camera_palm must be a 4x4 homogeneous transform (last row "
-                             f"0, 0, 0, 1), got shape {T.shape}")
+            raise InputError(
+                "T_camera_palm must be a 4x4 homogeneous transform (last row "
+                f"0, 0, 0, 1), got shape {T.shape}"
+            )
         if c.shape != (4, 2):
             raise InputError(f"corners_px must have shape (4, 2), got {c.shape}")
         if not (np.all(np.isfinite(T)) and np.all(np.isfinite(c))):
@@ -196,8 +198,7 @@ class MarkerPose:
             raise InputError(f"visible_fraction_estimate must be in [0, 1], got {visible}")
         inliers = int(self.edge_inliers)
         if inliers != self.edge_inliers or inliers < 0:
-            raise InputError(f"edge_inliers must be a whole number >= 0, got "
-                             f"{self.edge_inliers!r}")
+            raise InputError(f"edge_inliers must be a whole number >= 0, got {self.edge_inliers!r}")
         T.setflags(write=False)
         c.setflags(write=False)
         object.__setattr__(self, "T_camera_palm", T)
@@ -228,8 +229,9 @@ def cells_per_side(spec: MarkerSpec) -> int:
     return int(aruco_dictionary(spec).markerSize) + 2
 
 
-def make_aruco_detector(spec: MarkerSpec, *,
-                        threshold_window_px: int | None = None) -> cv2.aruco.ArucoDetector:
+def make_aruco_detector(
+    spec: MarkerSpec, *, threshold_window_px: int | None = None
+) -> cv2.aruco.ArucoDetector:
     """An ArUco detector for ``spec``'s dictionary that leaves corners unrefined.
 
     Unrefined corners are all ``refine_corners`` needs, and OpenCV's own refinements cost
@@ -250,15 +252,18 @@ def make_aruco_detector(spec: MarkerSpec, *,
     if threshold_window_px is not None:
         window = int(threshold_window_px)
         if window != threshold_window_px or window < 3 or window % 2 == 0:
-            raise InputError("threshold_window_px must be an odd whole number of pixels >= 3, "
-                             f"got {threshold_window_px!r}")
+            raise InputError(
+                "threshold_window_px must be an odd whole number of pixels >= 3, "
+                f"got {threshold_window_px!r}"
+            )
         params.adaptiveThreshWinSizeMin = window
         params.adaptiveThreshWinSizeMax = window
     return cv2.aruco.ArucoDetector(aruco_dictionary(spec), params)
 
 
-def detect_corners(gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetector,
-                   marker_id: int) -> np.ndarray | None:
+def detect_corners(
+    gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetector, marker_id: int
+) -> np.ndarray | None:
     """The corners of the marker ``marker_id``, as the ArUco detector finds them.
 
     Parameters
@@ -276,15 +281,22 @@ def detect_corners(gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetector,
     corners, ids, _ = aruco_detector.detectMarkers(gray)
     if ids is None:
         return None
-    found = [np.asarray(c, dtype=np.float64).reshape(4, 2)
-             for c, i in zip(corners, ids.reshape(-1), strict=True) if int(i) == marker_id]
+    found = [
+        np.asarray(c, dtype=np.float64).reshape(4, 2)
+        for c, i in zip(corners, ids.reshape(-1), strict=True)
+        if int(i) == marker_id
+    ]
     if not found:
         return None
     return max(found, key=lambda c: abs(_signed_area(c)))
 
 
-def detect_corners_near(gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetector,
-                        marker_id: int, last_corners_px: np.ndarray) -> np.ndarray | None:
+def detect_corners_near(
+    gray: np.ndarray,
+    aruco_detector: cv2.aruco.ArucoDetector,
+    marker_id: int,
+    last_corners_px: np.ndarray,
+) -> np.ndarray | None:
     """``detect_corners`` on the region around last frame's corners only.
 
     The region is the corners' bounding box grown by one marker side (at least
@@ -302,13 +314,13 @@ def detect_corners_near(gray: np.ndarray, aruco_detector: cv2.aruco.ArucoDetecto
     x1, y1 = int(min(np.ceil(hi[0] + margin) + 1, w)), int(min(np.ceil(hi[1] + margin) + 1, h))
     if x1 - x0 < 16 or y1 - y0 < 16:
         return None
-    found = detect_corners(np.ascontiguousarray(gray[y0:y1, x0:x1]), aruco_detector,
-                           marker_id)
+    found = detect_corners(np.ascontiguousarray(gray[y0:y1, x0:x1]), aruco_detector, marker_id)
     return None if found is None else found + np.array([x0, y0], dtype=np.float64)
 
 
-def refine_corners(gray: np.ndarray, corners_px: np.ndarray, camera: CameraModel, *,
-                   cells: int) -> np.ndarray:
+def refine_corners(
+    gray: np.ndarray, corners_px: np.ndarray, camera: CameraModel, *, cells: int
+) -> np.ndarray:
     """Sub-pixel corners from lines fitted to the marker's four outer edges.
 
     ``EDGE_SAMPLES`` profiles cross every edge of the detector's quadrilateral, reaching
@@ -342,10 +354,15 @@ def refine_corners(gray: np.ndarray, corners_px: np.ndarray, camera: CameraModel
     return refined
 
 
-def estimate_pose(corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel,
-                  previous: MarkerPose | None = None, *,
-                  ambiguity_ratio_max: float = AMBIGUITY_RATIO_MAX,
-                  ambiguity_floor_px: float = AMBIGUITY_FLOOR_PX) -> MarkerPose:
+def estimate_pose(
+    corners_px: np.ndarray,
+    spec: MarkerSpec,
+    camera: CameraModel,
+    previous: MarkerPose | None = None,
+    *,
+    ambiguity_ratio_max: float = AMBIGUITY_RATIO_MAX,
+    ambiguity_floor_px: float = AMBIGUITY_FLOOR_PX,
+) -> MarkerPose:
     """The marker's pose from its four corners, resolving the planar mirror ambiguity.
 
     Both ``SOLVEPNP_IPPE_SQUARE`` solutions are scored by their RMS reprojection error.
@@ -371,8 +388,12 @@ def estimate_pose(corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel,
     corners = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
     object_points = spec.object_points()
     _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-        object_points, corners, camera.camera_matrix, camera.dist_coeffs,
-        flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        object_points,
+        corners,
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
     poses = [_transform(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
     points_camera = np.concatenate([object_points @ T[:3, :3].T + T[:3, 3] for T in poses])
     residual = camera.project(points_camera).reshape(len(poses), 4, 2) - corners
@@ -385,8 +406,10 @@ def estimate_pose(corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel,
     ambiguous = ratio < ambiguity_ratio_max or e_mirror < ambiguity_floor_px
     chosen = best
     if ambiguous and previous is not None:
-        chosen = min(range(len(poses)), key=lambda k: rotation_angle_rad(
-            poses[k][:3, :3], previous.R_camera_palm))
+        chosen = min(
+            range(len(poses)),
+            key=lambda k: rotation_angle_rad(poses[k][:3, :3], previous.R_camera_palm),
+        )
     return MarkerPose(poses[chosen], corners, float(errors[chosen]), ratio)
 
 
@@ -630,8 +653,9 @@ def marker_pattern(spec: MarkerSpec) -> MarkerPattern:
     MarkerPattern
     """
     n = cells_per_side(spec)
-    white = cv2.aruco.generateImageMarker(aruco_dictionary(spec), spec.marker_id, n,
-                                          borderBits=1) > 127
+    white = (
+        cv2.aruco.generateImageMarker(aruco_dictionary(spec), spec.marker_id, n, borderBits=1) > 127
+    )
     # One ring of white margin, so that the outline is a boundary like the others.
     grid = np.pad(white, 1, constant_values=True)
     cell = spec.size_mm / n
@@ -651,8 +675,9 @@ def marker_pattern(spec: MarkerSpec) -> MarkerPattern:
                 r2, c2 = r + dr, c + dc
                 if r2 >= m or c2 >= m or grid[r, c] == grid[r2, c2]:
                     continue
-                on_outline = not (0 < r < m - 1 and 0 < c < m - 1
-                                  and 0 < r2 < m - 1 and 0 < c2 < m - 1)
+                on_outline = not (
+                    0 < r < m - 1 and 0 < c < m - 1 and 0 < r2 < m - 1 and 0 < c2 < m - 1
+                )
                 sign = 1.0 if grid[r2, c2] else -1.0  # toward the white cell
                 for f in SEGMENT_FRACTIONS:
                     if dc == 1:  # cells side by side: a vertical boundary
@@ -666,11 +691,15 @@ def marker_pattern(spec: MarkerSpec) -> MarkerPattern:
                     outline.append(on_outline)
 
     offsets = (np.array([0.25, 0.5, 0.75]) - 0.5) * cell
-    centres = [((x_of(c + 1) + 0.5 * cell), (y_of(r + 1) - 0.5 * cell), bool(white[r, c]))
-               for r in range(n) for c in range(n)]
-    cell_points = np.array([(x + dx, y + dy, 0.0) for x, y, _ in centres
-                            for dy in offsets for dx in offsets])
-    cell_white = np.repeat(np.array([w for _, _, w in centres]), offsets.size ** 2)
+    centres = [
+        ((x_of(c + 1) + 0.5 * cell), (y_of(r + 1) - 0.5 * cell), bool(white[r, c]))
+        for r in range(n)
+        for c in range(n)
+    ]
+    cell_points = np.array(
+        [(x + dx, y + dy, 0.0) for x, y, _ in centres for dy in offsets for dx in offsets]
+    )
+    cell_white = np.repeat(np.array([w for _, _, w in centres]), offsets.size**2)
     # Grid vertex (r, c) of the padded grid is the top-left corner of padded cell (r, c).
     features = []
     for r in range(1, m):
@@ -680,19 +709,26 @@ def marker_pattern(spec: MarkerSpec) -> MarkerPattern:
             if not straight:
                 features.append((x_of(c), y_of(r), 0.0))
     pattern = MarkerPattern(
-        edge_points_palm=np.array(points), edge_tangents_palm=np.array(tangents),
-        edge_normals_palm=np.array(normals), edge_outline=np.array(outline, dtype=bool),
-        cell_points_palm=cell_points, cell_points_white=cell_white,
-        corners_palm=spec.object_points(), feature_points_palm=np.array(features),
-        cell_mm=cell, size_mm=float(spec.size_mm))
+        edge_points_palm=np.array(points),
+        edge_tangents_palm=np.array(tangents),
+        edge_normals_palm=np.array(normals),
+        edge_outline=np.array(outline, dtype=bool),
+        cell_points_palm=cell_points,
+        cell_points_white=cell_white,
+        corners_palm=spec.object_points(),
+        feature_points_palm=np.array(features),
+        cell_mm=cell,
+        size_mm=float(spec.size_mm),
+    )
     for value in vars(pattern).values():
         if isinstance(value, np.ndarray):
             value.setflags(write=False)  # shared by every detector of this spec (cached)
     return pattern
 
 
-def print_levels(gray: np.ndarray, pattern: MarkerPattern, T_camera_palm: np.ndarray,
-                 camera: CameraModel) -> PrintLevels | None:
+def print_levels(
+    gray: np.ndarray, pattern: MarkerPattern, T_camera_palm: np.ndarray, camera: CameraModel
+) -> PrintLevels | None:
     """The ink and paper grey levels of a marker seen at ``T_camera_palm``.
 
     Medians of the cells' samples by the colour they should have: robust to a covered
@@ -718,9 +754,16 @@ def print_levels(gray: np.ndarray, pattern: MarkerPattern, T_camera_palm: np.nda
     return PrintLevels(ink, paper) if paper > ink else None
 
 
-def fit_pattern_pose(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
-                     T_start: np.ndarray, levels: PrintLevels, *, coarse: bool = True,
-                     max_passes: int = FIT_MAX_PASSES) -> PatternFit | None:
+def fit_pattern_pose(
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    camera: CameraModel,
+    T_start: np.ndarray,
+    levels: PrintLevels,
+    *,
+    coarse: bool = True,
+    max_passes: int = FIT_MAX_PASSES,
+) -> PatternFit | None:
     """Fit the marker's pose to the visible edges of its printed pattern.
 
     Each pass projects the pattern's edge points with the current pose, searches every edge
@@ -766,13 +809,26 @@ def fit_pattern_pose(gray: np.ndarray, pattern: MarkerPattern, camera: CameraMod
         wide = COARSE_REACH_CELLS * cell_px if coarse else np.full_like(cell_px, FINE_REACH_PX)
         solved = _gauss_newton(pattern, target_px, normal_px, valid, wide, R, t, camera)
         if solved is not None:
-            solved = _gauss_newton(pattern, target_px, normal_px, valid,
-                                   np.full_like(cell_px, INLIER_PX), *solved, camera)
+            solved = _gauss_newton(
+                pattern,
+                target_px,
+                normal_px,
+                valid,
+                np.full_like(cell_px, INLIER_PX),
+                *solved,
+                camera,
+            )
         if solved is None:
             return None
-        moved = float(np.max(np.linalg.norm(
-            camera.project(pattern.corners_palm @ solved[0].T + solved[1])
-            - camera.project(pattern.corners_palm @ R.T + t), axis=1)))
+        moved = float(
+            np.max(
+                np.linalg.norm(
+                    camera.project(pattern.corners_palm @ solved[0].T + solved[1])
+                    - camera.project(pattern.corners_palm @ R.T + t),
+                    axis=1,
+                )
+            )
+        )
         R, t = solved
         if not coarse and moved < SETTLED_PX:
             break
@@ -783,8 +839,13 @@ def fit_pattern_pose(gray: np.ndarray, pattern: MarkerPattern, camera: CameraMod
     return _pattern_fit(gray, pattern, camera, _orthonormal(R), t, levels, found)
 
 
-def evaluate_pattern_pose(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
-                          T_camera_palm: np.ndarray, levels: PrintLevels) -> PatternFit | None:
+def evaluate_pattern_pose(
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    camera: CameraModel,
+    T_camera_palm: np.ndarray,
+    levels: PrintLevels,
+) -> PatternFit | None:
     """How well the printed pattern's visible edges agree with a pose, without fitting.
 
     Parameters and returns as ``fit_pattern_pose``; the returned pose is ``T_camera_palm``
@@ -796,8 +857,9 @@ def evaluate_pattern_pose(gray: np.ndarray, pattern: MarkerPattern, camera: Came
     return None if found is None else _pattern_fit(gray, pattern, camera, R, t, levels, found)
 
 
-def pattern_corners(fit: PatternFit, pattern: MarkerPattern,
-                    camera: CameraModel) -> np.ndarray | None:
+def pattern_corners(
+    fit: PatternFit, pattern: MarkerPattern, camera: CameraModel
+) -> np.ndarray | None:
     """The marker's corners from the edge points a fit found, whatever its pose.
 
     The homography from the marker plane to undistorted normalised image coordinates that
@@ -835,8 +897,7 @@ def pattern_corners(fit: PatternFit, pattern: MarkerPattern,
         return None
     k = 1.0 / spread
     lines = np.column_stack([normal, -k * np.sum(normal * (x - centre), axis=1)])
-    model = np.column_stack([pattern.edge_points_palm[:, :2] / pattern.size_mm,
-                             np.ones(len(m))])
+    model = np.column_stack([pattern.edge_points_palm[:, :2] / pattern.size_mm, np.ones(len(m))])
     rows = (lines[:, :, None] * model[:, None, :]).reshape(-1, 9)
     px_per_unit = spread * camera.fx  # normalised-and-scaled units to pixels, roughly
     weight = ok.astype(np.float64)
@@ -850,7 +911,7 @@ def pattern_corners(fit: PatternFit, pattern: MarkerPattern,
         mapped = model @ H.T
         if np.any(np.abs(mapped[:, 2]) < 1e-12):
             return None
-        r = (np.sum(lines[:, :2] * mapped[:, :2] / mapped[:, 2:], axis=1) + lines[:, 2])
+        r = np.sum(lines[:, :2] * mapped[:, :2] / mapped[:, 2:], axis=1) + lines[:, 2]
         u = r * px_per_unit / INLIER_PX
         weight = np.where(ok & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
     corners = np.column_stack([pattern.corners_palm[:, :2] / pattern.size_mm, np.ones(4)])
@@ -870,19 +931,26 @@ def accept_pattern_fit(fit: PatternFit | None) -> bool:
     is small (``MAX_POSITION_STD_MM``, ``MAX_ROTATION_STD_RAD``), and the cells read the
     printed pattern (``MIN_VISIBLE_FRACTION``, ``MAX_CONTRADICTED_FRACTION``).
     """
-    return (fit is not None
-            and fit.inlier_count >= MIN_INLIERS
-            and fit.hull_fraction >= MIN_HULL_FRACTION
-            and fit.rms_px <= MAX_FIT_RMS_PX
-            and fit.visible_fraction >= MIN_VISIBLE_FRACTION
-            and fit.contradicted_fraction <= MAX_CONTRADICTED_FRACTION
-            and fit.position_std_mm <= MAX_POSITION_STD_MM
-            and fit.rotation_std_rad <= MAX_ROTATION_STD_RAD)
+    return (
+        fit is not None
+        and fit.inlier_count >= MIN_INLIERS
+        and fit.hull_fraction >= MIN_HULL_FRACTION
+        and fit.rms_px <= MAX_FIT_RMS_PX
+        and fit.visible_fraction >= MIN_VISIBLE_FRACTION
+        and fit.contradicted_fraction <= MAX_CONTRADICTED_FRACTION
+        and fit.position_std_mm <= MAX_POSITION_STD_MM
+        and fit.rotation_std_rad <= MAX_ROTATION_STD_RAD
+    )
 
 
-def flow_start_pose(previous_gray: np.ndarray, gray: np.ndarray, pattern: MarkerPattern,
-                    spec: MarkerSpec, camera: CameraModel,
-                    T_previous: np.ndarray) -> np.ndarray | None:
+def flow_start_pose(
+    previous_gray: np.ndarray,
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    spec: MarkerSpec,
+    camera: CameraModel,
+    T_previous: np.ndarray,
+) -> np.ndarray | None:
     """A starting pose for ``fit_pattern_pose`` from the pattern's motion since last frame.
 
     The pattern's corner features (``feature_points_palm``) where ``T_previous`` puts them
@@ -923,22 +991,30 @@ def flow_start_pose(previous_gray: np.ndarray, gray: np.ndarray, pattern: Marker
     after = np.ascontiguousarray(gray[y0:y1, x0:x1])
     start = (uv - [x0, y0]).astype(np.float32).reshape(-1, 1, 2)
     window = (FLOW_WINDOW_PX, FLOW_WINDOW_PX)
-    moved, ok_forward, _ = cv2.calcOpticalFlowPyrLK(before, after, start, None,
-                                                    winSize=window, maxLevel=FLOW_LEVELS)
-    back, ok_backward, _ = cv2.calcOpticalFlowPyrLK(after, before, moved, None,
-                                                    winSize=window, maxLevel=FLOW_LEVELS)
-    ok = ((ok_forward.ravel() == 1) & (ok_backward.ravel() == 1)
-          & (np.linalg.norm((back - start).reshape(-1, 2), axis=1) < FLOW_CHECK_PX))
+    moved, ok_forward, _ = cv2.calcOpticalFlowPyrLK(
+        before, after, start, None, winSize=window, maxLevel=FLOW_LEVELS
+    )
+    back, ok_backward, _ = cv2.calcOpticalFlowPyrLK(
+        after, before, moved, None, winSize=window, maxLevel=FLOW_LEVELS
+    )
+    ok = (
+        (ok_forward.ravel() == 1)
+        & (ok_backward.ravel() == 1)
+        & (np.linalg.norm((back - start).reshape(-1, 2), axis=1) < FLOW_CHECK_PX)
+    )
     if np.count_nonzero(ok) < MIN_FLOW_POINTS:
         return None
     H, inliers = cv2.findHomography(
         pattern.feature_points_palm[ok, :2].astype(np.float32),
-        moved.reshape(-1, 2)[ok] + np.array([x0, y0], dtype=np.float32), cv2.RANSAC,
-        FLOW_CHECK_PX * 2.0)
+        moved.reshape(-1, 2)[ok] + np.array([x0, y0], dtype=np.float32),
+        cv2.RANSAC,
+        FLOW_CHECK_PX * 2.0,
+    )
     if H is None or inliers is None or int(inliers.sum()) < MIN_FLOW_POINTS:
         return None
     corners = cv2.perspectiveTransform(
-        pattern.corners_palm[:, :2].reshape(-1, 1, 2).astype(np.float64), H).reshape(4, 2)
+        pattern.corners_palm[:, :2].reshape(-1, 1, 2).astype(np.float64), H
+    ).reshape(4, 2)
     if not np.all(np.isfinite(corners)):
         return None
     poses = _square_poses(corners, spec, camera)
@@ -961,9 +1037,11 @@ def best_pattern_fit(fits: Sequence[PatternFit | None]) -> PatternFit | None:
         return None
     best = min(accepted, key=lambda f: f.cost_px2)
     for other in present:
-        same = (np.linalg.norm(other.T_camera_palm[:3, 3] - best.T_camera_palm[:3, 3])
-                <= AGREEMENT_MM and rotation_angle_rad(
-                    other.T_camera_palm[:3, :3], best.T_camera_palm[:3, :3]) <= AGREEMENT_RAD)
+        same = (
+            np.linalg.norm(other.T_camera_palm[:3, 3] - best.T_camera_palm[:3, 3]) <= AGREEMENT_MM
+            and rotation_angle_rad(other.T_camera_palm[:3, :3], best.T_camera_palm[:3, :3])
+            <= AGREEMENT_RAD
+        )
         if same:
             continue
         either = best.found | other.found
@@ -1021,12 +1099,17 @@ class MarkerDetector:
         (above); False gives ArUco's corners' poses only.
     """
 
-    def __init__(self, spec: MarkerSpec, camera: CameraModel, *,
-                 refine: CornerRefinement = CornerRefinement.EDGES,
-                 ambiguity_ratio_max: float = AMBIGUITY_RATIO_MAX,
-                 ambiguity_floor_px: float = AMBIGUITY_FLOOR_PX,
-                 threshold_window_px: int | None = None,
-                 track_partial: bool = True) -> None:
+    def __init__(
+        self,
+        spec: MarkerSpec,
+        camera: CameraModel,
+        *,
+        refine: CornerRefinement = CornerRefinement.EDGES,
+        ambiguity_ratio_max: float = AMBIGUITY_RATIO_MAX,
+        ambiguity_floor_px: float = AMBIGUITY_FLOOR_PX,
+        threshold_window_px: int | None = None,
+        track_partial: bool = True,
+    ) -> None:
         if not isinstance(refine, CornerRefinement):
             choices = ", ".join(f"CornerRefinement.{m.name}" for m in CornerRefinement)
             raise InputError(f"refine must be one of {choices}, got {refine!r}")
@@ -1073,8 +1156,7 @@ class MarkerDetector:
         self._motion = None
         self._last_gray = None
 
-    def detect(self, image: np.ndarray, *,
-               previous: MarkerPose | None = None) -> MarkerPose | None:
+    def detect(self, image: np.ndarray, *, previous: MarkerPose | None = None) -> MarkerPose | None:
         """The marker's pose in one frame.
 
         Parameters
@@ -1098,8 +1180,9 @@ class MarkerDetector:
         gray = _as_gray(image, self.camera)
         corners = None
         if self._last_corners is not None:
-            corners = detect_corners_near(gray, self._near_aruco(self._last_corners),
-                                          self.spec.marker_id, self._last_corners)
+            corners = detect_corners_near(
+                gray, self._near_aruco(self._last_corners), self.spec.marker_id, self._last_corners
+            )
         if corners is None:
             # Near last frame's marker but not found whole: covered, most likely. Tracking
             # it is cheaper than searching the whole frame, which follows if it fails.
@@ -1114,10 +1197,13 @@ class MarkerDetector:
         if self.refine is CornerRefinement.EDGES:
             corners = refine_corners(gray, corners, self.camera, cells=self._cells)
         pose = estimate_pose(
-            corners, self.spec, self.camera,
+            corners,
+            self.spec,
+            self.camera,
             previous if previous is not None else self._previous,
             ambiguity_ratio_max=self.ambiguity_ratio_max,
-            ambiguity_floor_px=self.ambiguity_floor_px)
+            ambiguity_floor_px=self.ambiguity_floor_px,
+        )
         trusted = self.track_partial and self._consistent(pose, previous)
         if self.track_partial and not trusted:
             checked = self._checked(gray, pose, previous)
@@ -1178,21 +1264,36 @@ class MarkerDetector:
             return None
         tracked = None
         for start in self._tracking_starts(previous):
-            tracked = self._fitted_pose(fit_pattern_pose(
-                gray, self._pattern, self.camera, start, levels), MarkerSource.TRACKED)
+            tracked = self._fitted_pose(
+                fit_pattern_pose(gray, self._pattern, self.camera, start, levels),
+                MarkerSource.TRACKED,
+            )
             if tracked is not None:
                 break
-        if (tracked is None and previous is None and self._age == 0
-                and self._previous is not None and self._last_gray is not None):
-            flow_start = flow_start_pose(self._last_gray, gray, self._pattern, self.spec,
-                                         self.camera, self._previous.T_camera_palm)
+        if (
+            tracked is None
+            and previous is None
+            and self._age == 0
+            and self._previous is not None
+            and self._last_gray is not None
+        ):
+            flow_start = flow_start_pose(
+                self._last_gray,
+                gray,
+                self._pattern,
+                self.spec,
+                self.camera,
+                self._previous.T_camera_palm,
+            )
             if flow_start is not None:
-                tracked = self._fitted_pose(fit_pattern_pose(
-                    gray, self._pattern, self.camera, flow_start, levels),
-                    MarkerSource.TRACKED)
+                tracked = self._fitted_pose(
+                    fit_pattern_pose(gray, self._pattern, self.camera, flow_start, levels),
+                    MarkerSource.TRACKED,
+                )
         if tracked is not None:
-            self._levels = _refreshed_levels(gray, self._pattern, self.camera,
-                                             tracked.T_camera_palm, levels)
+            self._levels = _refreshed_levels(
+                gray, self._pattern, self.camera, tracked.T_camera_palm, levels
+            )
         return tracked
 
     def _tracking_starts(self, previous: MarkerPose | None) -> list[np.ndarray]:
@@ -1219,19 +1320,22 @@ class MarkerDetector:
             return None
         T = fit.T_camera_palm
         corners = self.camera.project(self.spec.object_points() @ T[:3, :3].T + T[:3, 3])
-        return MarkerPose(T, corners, fit.rms_px, 1.0, source, fit.visible_fraction,
-                          fit.inlier_count)
+        return MarkerPose(
+            T, corners, fit.rms_px, 1.0, source, fit.visible_fraction, fit.inlier_count
+        )
 
-    def _checked(self, gray: np.ndarray, pose: MarkerPose,
-                 previous: MarkerPose | None) -> MarkerPose | None:
+    def _checked(
+        self, gray: np.ndarray, pose: MarkerPose, previous: MarkerPose | None
+    ) -> MarkerPose | None:
         """A detection checked against the pattern's edges: as it is (or its mirror), the
         best edge fit (``PARTIAL``), or None when the edges contradict its corners."""
         levels = print_levels(gray, self._pattern, pose.T_camera_palm, self.camera)
         if levels is None:
             return pose
         self._levels, self._pending_levels = levels, None
-        fit = fit_pattern_pose(gray, self._pattern, self.camera, pose.T_camera_palm, levels,
-                               coarse=False)
+        fit = fit_pattern_pose(
+            gray, self._pattern, self.camera, pose.T_camera_palm, levels, coarse=False
+        )
         mirror = self._ambiguous_mirror(pose)
         if mirror is not None:
             # The corners cannot tell the two poses apart, so the previous pose chose; the
@@ -1239,56 +1343,73 @@ class MarkerDetector:
             # put the edges within a fraction of a pixel of each other: the edges the fit
             # found score the mirror too, and only a better-scoring one is fitted.
             if fit is None:
-                there = evaluate_pattern_pose(gray, self._pattern, self.camera,
-                                              mirror.T_camera_palm, levels)
+                there = evaluate_pattern_pose(
+                    gray, self._pattern, self.camera, mirror.T_camera_palm, levels
+                )
                 promising = there is not None
             else:
-                promising = (_cost_at(fit, mirror.T_camera_palm, self._pattern, self.camera)
-                             < MIRROR_COST_RATIO * fit.cost_px2)
+                promising = (
+                    _cost_at(fit, mirror.T_camera_palm, self._pattern, self.camera)
+                    < MIRROR_COST_RATIO * fit.cost_px2
+                )
             if promising:
-                other = fit_pattern_pose(gray, self._pattern, self.camera,
-                                         mirror.T_camera_palm, levels, coarse=False)
-                if other is not None and accept_pattern_fit(other) and (
-                        fit is None or not accept_pattern_fit(fit)
-                        or other.cost_px2 < MIRROR_COST_RATIO * fit.cost_px2):
+                other = fit_pattern_pose(
+                    gray, self._pattern, self.camera, mirror.T_camera_palm, levels, coarse=False
+                )
+                if (
+                    other is not None
+                    and accept_pattern_fit(other)
+                    and (
+                        fit is None
+                        or not accept_pattern_fit(fit)
+                        or other.cost_px2 < MIRROR_COST_RATIO * fit.cost_px2
+                    )
+                ):
                     pose, fit = mirror, other
         if fit is not None and accept_pattern_fit(fit) and self._agrees(fit, pose):
             # The edges confirm the corners, and pin the rotation down better than four
             # points can (near frontal views a few degrees move the corners by a tenth of
             # a pixel): the refined pose, with ArUco's corners.
             T = fit.T_camera_palm
-            return MarkerPose(T, pose.corners_px,
-                              _corner_rms_px(T, pose.corners_px, self.spec, self.camera),
-                              pose.ambiguity_ratio, MarkerSource.DETECTED,
-                              fit.visible_fraction, fit.inlier_count)
+            return MarkerPose(
+                T,
+                pose.corners_px,
+                _corner_rms_px(T, pose.corners_px, self.spec, self.camera),
+                pose.ambiguity_ratio,
+                MarkerSource.DETECTED,
+                fit.visible_fraction,
+                fit.inlier_count,
+            )
         # A covered corner bent ArUco's corners, and the fit from their pose may sit in
         # the wrong valley of the planar ambiguity: start again from both poses of the
         # corners the found edges give, and from where tracking would start.
         candidates = [fit]
-        found = fit if fit is not None else evaluate_pattern_pose(
-            gray, self._pattern, self.camera, pose.T_camera_palm, levels)
-        corners = None if found is None else pattern_corners(found, self._pattern,
-                                                             self.camera)
+        found = (
+            fit
+            if fit is not None
+            else evaluate_pattern_pose(gray, self._pattern, self.camera, pose.T_camera_palm, levels)
+        )
+        corners = None if found is None else pattern_corners(found, self._pattern, self.camera)
         starts = [] if corners is None else _square_poses(corners, self.spec, self.camera)
         starts += self._tracking_starts(previous)
         for T0 in starts:
             # a start at a pose already fitted would only find that fit again (one of the
             # square poses of the found fit's own corners is that fit)
             if not any(f is not None and _same_start(f.T_camera_palm, T0) for f in candidates):
-                candidates.append(fit_pattern_pose(gray, self._pattern, self.camera, T0,
-                                                   levels))
+                candidates.append(fit_pattern_pose(gray, self._pattern, self.camera, T0, levels))
         best = best_pattern_fit(candidates)
         if best is not None and not self._agrees(best, pose):
             return self._fitted_pose(best, MarkerSource.PARTIAL)
-        if any(f is not None and accept_pattern_fit(f) and not self._agrees(f, pose)
-               for f in candidates):
+        if any(
+            f is not None and accept_pattern_fit(f) and not self._agrees(f, pose)
+            for f in candidates
+        ):
             # The edges pin down a pose whose corners are not ArUco's, but cannot choose
             # between it and another: neither the corners' pose nor a guess.
             return None
         # The edges agree with the corners (or pin nothing down: a small, blurred or far
         # marker): keep the corners' pose unless the edges at it contradict it.
-        here = evaluate_pattern_pose(gray, self._pattern, self.camera, pose.T_camera_palm,
-                                     levels)
+        here = evaluate_pattern_pose(gray, self._pattern, self.camera, pose.T_camera_palm, levels)
         if here is not None and _contradicts(here):
             return None
         return pose
@@ -1310,19 +1431,24 @@ class MarkerDetector:
         solutions = _square_poses(pose.corners_px, self.spec, self.camera)
         if len(solutions) < 2:
             return None
-        errors = [_corner_rms_px(T, pose.corners_px, self.spec, self.camera)
-                  for T in solutions]
-        if not (pose.ambiguity_ratio < self.ambiguity_ratio_max
-                or max(errors) < self.ambiguity_floor_px):
+        errors = [_corner_rms_px(T, pose.corners_px, self.spec, self.camera) for T in solutions]
+        if not (
+            pose.ambiguity_ratio < self.ambiguity_ratio_max or max(errors) < self.ambiguity_floor_px
+        ):
             return None
-        k = max(range(len(solutions)), key=lambda i: rotation_angle_rad(
-            solutions[i][:3, :3], pose.R_camera_palm))
+        k = max(
+            range(len(solutions)),
+            key=lambda i: rotation_angle_rad(solutions[i][:3, :3], pose.R_camera_palm),
+        )
         return MarkerPose(solutions[k], pose.corners_px, errors[k], pose.ambiguity_ratio)
 
     def _keep(self, pose: MarkerPose, corners_px: np.ndarray, gray: np.ndarray) -> MarkerPose:
         held = self._previous
-        self._motion = (pose.T_camera_palm @ _rigid_inverse(held.T_camera_palm)
-                        if held is not None and self._age == 0 else None)
+        self._motion = (
+            pose.T_camera_palm @ _rigid_inverse(held.T_camera_palm)
+            if held is not None and self._age == 0
+            else None
+        )
         self._previous = pose
         self._age = 0
         self._last_corners = corners_px
@@ -1346,19 +1472,22 @@ def _as_gray(image: np.ndarray, camera: CameraModel) -> np.ndarray:
     if not isinstance(image, np.ndarray):
         raise InputError(f"frame must be a NumPy array, got {type(image).__name__}")
     if image.dtype != np.uint8:
-        raise InputError(f"frame must be uint8 (8-bit gray or BGR), got {image.dtype}; "
-                         "convert with np.clip(frame, 0, 255).astype(np.uint8)")
+        raise InputError(
+            f"frame must be uint8 (8-bit gray or BGR), got {image.dtype}; "
+            "convert with np.clip(frame, 0, 255).astype(np.uint8)"
+        )
     if image.ndim == 3 and image.shape[2] == 3:
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     elif image.ndim == 2:
         gray = image
     else:
-        raise InputError(f"frame must be (H, W) gray or (H, W, 3) BGR, got shape "
-                         f"{image.shape}")
+        raise InputError(f"frame must be (H, W) gray or (H, W, 3) BGR, got shape {image.shape}")
     if gray.shape != (camera.height, camera.width):
-        raise InputError(f"frame is {gray.shape[1]}x{gray.shape[0]} but the camera model is "
-                         f"{camera.width}x{camera.height}; use the calibration of this "
-                         "resolution (or CameraModel.scaled)")
+        raise InputError(
+            f"frame is {gray.shape[1]}x{gray.shape[0]} but the camera model is "
+            f"{camera.width}x{camera.height}; use the calibration of this "
+            "resolution (or CameraModel.scaled)"
+        )
     return gray
 
 
@@ -1395,8 +1524,9 @@ _ALONG = np.linspace(0.0, 1.0, EDGE_SAMPLES)
 _ACROSS = np.linspace(-1.0, 1.0, PROFILE_POINTS)
 
 
-def _fit_edges(gray: np.ndarray, corners: np.ndarray, camera: CameraModel,
-               cells: int) -> np.ndarray | None:
+def _fit_edges(
+    gray: np.ndarray, corners: np.ndarray, camera: CameraModel, cells: int
+) -> np.ndarray | None:
     """``refine_corners``' computation; None when an edge shows no dark-to-light step."""
     chord = corners[_NEXT] - corners
     length = np.hypot(chord[:, 0], chord[:, 1])  # (4,) px
@@ -1406,8 +1536,9 @@ def _fit_edges(gray: np.ndarray, corners: np.ndarray, camera: CameraModel,
         outward = -outward
     # Distances from each edge to the two far corners, px: together twice the marker's
     # width across that edge, so a quarter of their sum per cell is half the border's width.
-    across = (np.abs(np.sum((corners[_OPPOSITE] - corners) * outward, axis=1))
-              + np.abs(np.sum((corners[_PREV] - corners) * outward, axis=1)))
+    across = np.abs(np.sum((corners[_OPPOSITE] - corners) * outward, axis=1)) + np.abs(
+        np.sum((corners[_PREV] - corners) * outward, axis=1)
+    )
     half_width = np.minimum(np.maximum(0.25 * across / cells, 1.0), 3.0)  # h, px
 
     # Profile positions along each edge, evenly spaced in undistorted coordinates, from
@@ -1417,8 +1548,8 @@ def _fit_edges(gray: np.ndarray, corners: np.ndarray, camera: CameraModel,
     t = margin + (1.0 - 2.0 * margin) * _ALONG  # (4, S)
     xy = camera.normalized(corners)
     xy_base = xy[:, None, :] + t[..., None] * (xy[_NEXT] - xy)[:, None, :]
-    base = camera.project(np.concatenate(
-        [xy_base.reshape(-1, 2), np.ones((4 * EDGE_SAMPLES, 1))], axis=1)
+    base = camera.project(
+        np.concatenate([xy_base.reshape(-1, 2), np.ones((4 * EDGE_SAMPLES, 1))], axis=1)
     ).reshape(4, EDGE_SAMPLES, 2)
 
     offsets = reach[:, None] * _ACROSS  # (4, P) px along the outward normal
@@ -1438,8 +1569,11 @@ def _fit_edges(gray: np.ndarray, corners: np.ndarray, camera: CameraModel,
         inside = np.clip(np.minimum(stop, shift + h) - np.maximum(start, shift - h), 0.0, step)
         windowed = rise * (inside / step)
         weight = windowed.sum(axis=2, keepdims=True)  # (4, S, 1)
-        shift = np.where(weight > 0.0, (windowed * mid).sum(axis=2, keepdims=True)
-                         / np.maximum(weight, 1e-12), shift)
+        shift = np.where(
+            weight > 0.0,
+            (windowed * mid).sum(axis=2, keepdims=True) / np.maximum(weight, 1e-12),
+            shift,
+        )
     weight = weight[..., 0]  # (4, S)
     total = weight.sum(axis=1)
     if total.min() <= 0.0:
@@ -1503,14 +1637,20 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _project_jacobian(p_camera: np.ndarray, camera: CameraModel,
-                      pivot: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _project_jacobian(
+    p_camera: np.ndarray, camera: CameraModel, pivot: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N, 2) of camera-frame points and their Jacobian (N, 2, 6) with respect to a
     perturbation ``(ω, v)`` of the pose that turns it by ``ω`` about ``pivot`` (3,) (the
     camera's origin when None) and moves it by ``v``: ``p ← exp(ω) (p - c) + c + v``;
     distortion included. Columns 3:6 are ``∂π/∂p``."""
-    uv, J = cv2.projectPoints(np.ascontiguousarray(p_camera), np.zeros(3), np.zeros(3),
-                              camera.camera_matrix, camera.dist_coeffs)
+    uv, J = cv2.projectPoints(
+        np.ascontiguousarray(p_camera),
+        np.zeros(3),
+        np.zeros(3),
+        camera.camera_matrix,
+        camera.dist_coeffs,
+    )
     n = p_camera.shape[0]
     # At rvec = 0 OpenCV's derivative with respect to rvec is that with respect to ω about
     # the origin; about c it gains ∂π/∂p [c]× (ω × (p - c) = ω × p + c × ω).
@@ -1520,9 +1660,13 @@ def _project_jacobian(p_camera: np.ndarray, camera: CameraModel,
     return uv.reshape(n, 2), J
 
 
-def _edge_offsets(gray: np.ndarray, base_px: np.ndarray, normal_px: np.ndarray,
-                  reach_px: np.ndarray, half_window_px: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _edge_offsets(
+    gray: np.ndarray,
+    base_px: np.ndarray,
+    normal_px: np.ndarray,
+    reach_px: np.ndarray,
+    half_window_px: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Offsets (N,) px along ``normal_px`` from ``base_px`` (N, 2) to each profile's
     dark-to-light step, and the step's windowed rise (N,) (0: none): the gradient centroid
     within ``half_window_px`` of the steepest rise, re-centred ``WINDOW_ITERATIONS`` times,
@@ -1540,14 +1684,24 @@ def _edge_offsets(gray: np.ndarray, base_px: np.ndarray, normal_px: np.ndarray,
         inside = np.clip(np.minimum(stop, shift + h) - np.maximum(start, shift - h), 0.0, step)
         windowed = rise * (inside / step)
         weight = windowed.sum(axis=1, keepdims=True)
-        shift = np.where(weight > 0.0, (windowed * mid).sum(axis=1, keepdims=True)
-                         / np.maximum(weight, 1e-12), shift)
+        shift = np.where(
+            weight > 0.0,
+            (windowed * mid).sum(axis=1, keepdims=True) / np.maximum(weight, 1e-12),
+            shift,
+        )
     return shift[:, 0], weight[:, 0]
 
 
-def _find_edges(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
-                R: np.ndarray, t: np.ndarray, levels: PrintLevels, *, coarse: bool
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+def _find_edges(
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    camera: CameraModel,
+    R: np.ndarray,
+    t: np.ndarray,
+    levels: PrintLevels,
+    *,
+    coarse: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Search the pattern's edges around their projection at pose ``(R, t)``.
 
     Returns the found edge points (N, 2) px, the image normals (N, 2) (unit, dark to light)
@@ -1573,16 +1727,20 @@ def _find_edges(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
     tol = LEVEL_TOLERANCE * levels.contrast
     height, width = gray.shape
     margin = (reach + h + SIDE_SAMPLE_CELLS * cell_px)[:, None]
-    inside = np.all((uv >= margin) & (uv <= np.array([width - 1.0, height - 1.0]) - margin),
-                    axis=1)
-    valid = ((rise > 0.0) & inside & (cell_px > _MIN_CELL_PX)
-             & (np.abs(dark - levels.ink) <= tol) & (np.abs(light - levels.paper) <= tol))
+    inside = np.all((uv >= margin) & (uv <= np.array([width - 1.0, height - 1.0]) - margin), axis=1)
+    valid = (
+        (rise > 0.0)
+        & inside
+        & (cell_px > _MIN_CELL_PX)
+        & (np.abs(dark - levels.ink) <= tol)
+        & (np.abs(light - levels.paper) <= tol)
+    )
     return found, normal, valid, cell_px
 
 
-def _edge_projection(pattern: MarkerPattern, R: np.ndarray, t: np.ndarray,
-                     camera: CameraModel
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def _edge_projection(
+    pattern: MarkerPattern, R: np.ndarray, t: np.ndarray, camera: CameraModel
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The pattern's edge points projected at pose ``(R, t)``: pixels (N, 2), the unit
     image normals (N, 2) of their edges, dark to light, and the pixels' Jacobian (N, 2, 6)
     with respect to ``(ω, v)`` about the marker's centre ``t``; None behind the camera."""
@@ -1600,9 +1758,16 @@ def _edge_projection(pattern: MarkerPattern, R: np.ndarray, t: np.ndarray,
     return uv, normal, J
 
 
-def _gauss_newton(pattern: MarkerPattern, target_px: np.ndarray, normal_px: np.ndarray,
-                  valid: np.ndarray, scale_px: np.ndarray, R: np.ndarray, t: np.ndarray,
-                  camera: CameraModel) -> tuple[np.ndarray, np.ndarray] | None:
+def _gauss_newton(
+    pattern: MarkerPattern,
+    target_px: np.ndarray,
+    normal_px: np.ndarray,
+    valid: np.ndarray,
+    scale_px: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    camera: CameraModel,
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The pose that puts the projected edges through the points ``target_px`` found on
     them: residuals ``n · (π(R X + t) - target)`` along the normals ``n`` they were found
     along, Tukey weights of scale ``scale_px``, the turn about the marker's centre. The
@@ -1635,8 +1800,14 @@ def _gauss_newton(pattern: MarkerPattern, target_px: np.ndarray, normal_px: np.n
     return R, t
 
 
-def _read_cells(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
-                R: np.ndarray, t: np.ndarray, levels: PrintLevels) -> tuple[float, float]:
+def _read_cells(
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    camera: CameraModel,
+    R: np.ndarray,
+    t: np.ndarray,
+    levels: PrintLevels,
+) -> tuple[float, float]:
     """Fractions of the cell samples that read the expected colour, and the opposite one."""
     p = pattern.cell_points_palm @ R.T + t
     if np.any(p[:, 2] < _NEAR_MM):
@@ -1649,13 +1820,17 @@ def _read_cells(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
     paper = np.abs(values - levels.paper)
     white = pattern.cell_points_white
     match = inside & (np.where(white, paper, ink) <= _CELL_TOLERANCE * levels.contrast)
-    opposite = inside & (np.where(white, ink, paper)
-                         <= _CONTRADICTION_TOLERANCE * levels.contrast)
+    opposite = inside & (np.where(white, ink, paper) <= _CONTRADICTION_TOLERANCE * levels.contrast)
     return float(np.mean(match)), float(np.mean(opposite))
 
 
-def _refreshed_levels(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
-                      T_camera_palm: np.ndarray, levels: PrintLevels) -> PrintLevels:
+def _refreshed_levels(
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    camera: CameraModel,
+    T_camera_palm: np.ndarray,
+    levels: PrintLevels,
+) -> PrintLevels:
     """``levels`` re-measured on the cell samples within ``LEVEL_TOLERANCE`` of them:
     follows the shading of a turning palm without learning an occluder's colour."""
     p = pattern.cell_points_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
@@ -1674,8 +1849,10 @@ def _contradicts(evaluation: PatternFit) -> bool:
     """Whether the edges and cells at an unfitted pose (``evaluate_pattern_pose``) say it
     is wrong: fewer than ``_MIN_SUPPORT`` of the edges found with ink and paper beside
     them lie on its edges, or the cells read the pattern's opposite."""
-    return (evaluation.contradicted_fraction > MAX_CONTRADICTED_FRACTION
-            or evaluation.inlier_count < _MIN_SUPPORT * evaluation.found_count)
+    return (
+        evaluation.contradicted_fraction > MAX_CONTRADICTED_FRACTION
+        or evaluation.inlier_count < _MIN_SUPPORT * evaluation.found_count
+    )
 
 
 def _rigid_inverse(T: np.ndarray) -> np.ndarray:
@@ -1685,9 +1862,15 @@ def _rigid_inverse(T: np.ndarray) -> np.ndarray:
     return inv
 
 
-def _pattern_fit(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
-                 R: np.ndarray, t: np.ndarray, levels: PrintLevels,
-                 found: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]) -> PatternFit:
+def _pattern_fit(
+    gray: np.ndarray,
+    pattern: MarkerPattern,
+    camera: CameraModel,
+    R: np.ndarray,
+    t: np.ndarray,
+    levels: PrintLevels,
+    found: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> PatternFit:
     """The ``PatternFit`` of pose ``(R, t)`` against edges ``_find_edges`` found."""
     target_px, normal_px, valid, _ = found
     uv, J = _project_jacobian(pattern.edge_points_palm @ R.T + t, camera, pivot=t)
@@ -1709,17 +1892,32 @@ def _pattern_fit(gray: np.ndarray, pattern: MarkerPattern, camera: CameraModel,
     visible, contradicted = _read_cells(gray, pattern, camera, R, t, levels)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, t
-    return PatternFit(T, target_px, normal_px, valid, inliers,
-                      np.where(valid, residual, np.nan), rms, covariance, hull, visible,
-                      contradicted)
+    return PatternFit(
+        T,
+        target_px,
+        normal_px,
+        valid,
+        inliers,
+        np.where(valid, residual, np.nan),
+        rms,
+        covariance,
+        hull,
+        visible,
+        contradicted,
+    )
 
 
-def _square_poses(corners_px: np.ndarray, spec: MarkerSpec,
-                  camera: CameraModel) -> list[np.ndarray]:
+def _square_poses(
+    corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel
+) -> list[np.ndarray]:
     """Both ``SOLVEPNP_IPPE_SQUARE`` poses (4, 4) of the marker's four corners."""
     _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-        spec.object_points(), np.ascontiguousarray(corners_px, dtype=np.float64),
-        camera.camera_matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        spec.object_points(),
+        np.ascontiguousarray(corners_px, dtype=np.float64),
+        camera.camera_matrix,
+        camera.dist_coeffs,
+        flags=cv2.SOLVEPNP_IPPE_SQUARE,
+    )
     return [_transform(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
 
 
@@ -1730,8 +1928,10 @@ SAME_START_RAD = math.radians(0.25)
 
 
 def _same_start(T_a: np.ndarray, T_b: np.ndarray) -> bool:
-    return bool(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) <= SAME_START_MM
-                and rotation_angle_rad(T_a[:3, :3], T_b[:3, :3]) <= SAME_START_RAD)
+    return bool(
+        np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) <= SAME_START_MM
+        and rotation_angle_rad(T_a[:3, :3], T_b[:3, :3]) <= SAME_START_RAD
+    )
 
 
 def _orthonormal(R: np.ndarray) -> np.ndarray:
@@ -1743,8 +1943,9 @@ def _orthonormal(R: np.ndarray) -> np.ndarray:
     return Q
 
 
-def _corner_rms_px(T_camera_palm: np.ndarray, corners_px: np.ndarray, spec: MarkerSpec,
-                   camera: CameraModel) -> float:
+def _corner_rms_px(
+    T_camera_palm: np.ndarray, corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel
+) -> float:
     """RMS distance (px) of the marker's corners projected at a pose to ``corners_px``."""
     p = spec.object_points() @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
     residual = camera.project(p) - corners_px
@@ -1753,12 +1954,12 @@ def _corner_rms_px(T_camera_palm: np.ndarray, corners_px: np.ndarray, spec: Mark
 
 def _capped_square(residuals_px: np.ndarray, found: np.ndarray) -> np.ndarray:
     """Squared residuals capped at ``INLIER_PX²``, which points not found count (px²)."""
-    return np.where(found, np.minimum(np.nan_to_num(residuals_px) ** 2, INLIER_PX**2),
-                    INLIER_PX**2)
+    return np.where(found, np.minimum(np.nan_to_num(residuals_px) ** 2, INLIER_PX**2), INLIER_PX**2)
 
 
-def _cost_at(fit: PatternFit, T_camera_palm: np.ndarray, pattern: MarkerPattern,
-             camera: CameraModel) -> float:
+def _cost_at(
+    fit: PatternFit, T_camera_palm: np.ndarray, pattern: MarkerPattern, camera: CameraModel
+) -> float:
     """``cost_px2`` of the edge points ``fit`` found, measured at another pose (px²)."""
     p = pattern.edge_points_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
     if np.any(p[:, 2] < _NEAR_MM):

@@ -12,8 +12,9 @@ from imageglove.hand import DIGITS
 _GREY = (150, 150, 150)
 
 
-def annotate(frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfile,
-             *, label: str = "") -> np.ndarray:
+def annotate(
+    frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfile, *, label: str = ""
+) -> np.ndarray:
     """A copy of the frame with the pose drawn on it.
 
     Caps: a ring at each centroid in the cap's colour. Palm: the marker's axes (x red,
@@ -28,8 +29,9 @@ def annotate(frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfi
     T = pose.T_camera_palm
     if T is not None:
         rvec, _ = cv2.Rodrigues(T[:3, :3])
-        cv2.drawFrameAxes(out, camera.camera_matrix, camera.dist_coeffs, rvec, T[:3, 3],
-                          glove.marker.size_mm, 2)
+        cv2.drawFrameAxes(
+            out, camera.camera_matrix, camera.dist_coeffs, rvec, T[:3, 3], glove.marker.size_mm, 2
+        )
         joints = glove.hand.joint_points_palm(pose.angles_rad())  # (5, 4, 3)
         wrist = glove.wrist_palm_mm
         pts = np.concatenate([joints.reshape(-1, 3), wrist[None]])
@@ -53,13 +55,13 @@ def annotate(frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfi
     _text(out, text, (8, y), 0.5, (255, 255, 255))
     for i, d in enumerate(pose.digits):
         y += 16
-        _text(out, f"{DIGITS[i]}: {d.status.value} {d.confidence:.2f}", (8, y), 0.42,
-              colors[i])
+        _text(out, f"{DIGITS[i]}: {d.status.value} {d.confidence:.2f}", (8, y), 0.42, colors[i])
     return out
 
 
-def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float,
-          color: tuple[int, ...]) -> None:
+def _text(
+    img: np.ndarray, text: str, org: tuple[int, int], scale: float, color: tuple[int, ...]
+) -> None:
     """Text with a dark outline, legible on any background."""
     for c, t in (((0, 0, 0), 3), (color, 1)):
         cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, c, t, cv2.LINE_AA)

@@ -151,8 +151,13 @@ CAP_GATE_MM = 50.0
 WORKSPACE_MARGIN_MM = 25.0
 
 
-def hand_box(T_camera_palm: np.ndarray, workspace_palm: np.ndarray, camera: CameraModel, *,
-             margin_mm: float = WORKSPACE_MARGIN_MM) -> tuple[int, int, int, int] | None:
+def hand_box(
+    T_camera_palm: np.ndarray,
+    workspace_palm: np.ndarray,
+    camera: CameraModel,
+    *,
+    margin_mm: float = WORKSPACE_MARGIN_MM,
+) -> tuple[int, int, int, int] | None:
     """The image box the hand can occupy at a palm pose: where caps are searched.
 
     Parameters
@@ -210,8 +215,10 @@ def check_frame(frame_bgr: object, camera: CameraModel) -> np.ndarray:
         raise InputError(f"a frame must be uint8 BGR, got dtype {frame_bgr.dtype}")
     expected = (camera.height, camera.width, 3)
     if frame_bgr.shape != expected:
-        raise InputError(f"frame shape {frame_bgr.shape} does not match the camera "
-                         f"{expected}; use the camera file calibrated at this resolution")
+        raise InputError(
+            f"frame shape {frame_bgr.shape} does not match the camera "
+            f"{expected}; use the camera file calibrated at this resolution"
+        )
     return frame_bgr
 
 
@@ -224,8 +231,9 @@ class Tracker:
     were last seen.
     """
 
-    def __init__(self, camera: CameraModel, glove: GloveProfile, *,
-                 options: TrackerOptions | None = None) -> None:
+    def __init__(
+        self, camera: CameraModel, glove: GloveProfile, *, options: TrackerOptions | None = None
+    ) -> None:
         self.camera = camera
         self.glove = glove
         self.options = options or TrackerOptions()
@@ -236,16 +244,19 @@ class Tracker:
         self._caps = CapDetector(lut_for(glove))
         self._workspace_palm = hand_workspace_palm(glove)
         self._trajectories: tuple[Trajectory, ...] = tuple(
-            digit_trajectory(d, samples=self.options.trajectory_samples)
-            for d in glove.hand.digits)
-        self._profiles = ProfileSet(tuple(
-            digit_profile(d, samples=self.options.trajectory_samples)
-            for d in glove.hand.digits))
+            digit_trajectory(d, samples=self.options.trajectory_samples) for d in glove.hand.digits
+        )
+        self._profiles = ProfileSet(
+            tuple(
+                digit_profile(d, samples=self.options.trajectory_samples) for d in glove.hand.digits
+            )
+        )
         # each digit's base frame: a ray goes palm -> base for all five at once
         self._R_palm_base = np.stack([d.T_palm_base[:3, :3] for d in glove.hand.digits])
         self._t_palm_base = np.stack([d.T_palm_base[:3, 3] for d in glove.hand.digits])
         self._thumb = glove.hand.digit("thumb").clamp(
-            np.radians(np.array(self.options.thumb_fixed_deg)))
+            np.radians(np.array(self.options.thumb_fixed_deg))
+        )
         filters = self.options.filters
         self._palm_filter = PalmFilter(filters)
         self._angle_filters = [OneEuroFilter(filters.angles) for _ in DIGITS]
@@ -294,8 +305,9 @@ class Tracker:
             caps = self._caps.detect(frame)
         else:
             expected, gate = self._expected_caps(T_meas)
-            caps = self._caps.detect(frame, roi=self._hand_roi(T_meas),
-                                     expected_px=expected, gate_px=gate)
+            caps = self._caps.detect(
+                frame, roi=self._hand_roi(T_meas), expected_px=expected, gate_px=gate
+            )
         t2 = time.perf_counter()
         timings["caps_ms"] = (t2 - t1) * 1e3
         if T_meas is None or T_out is None:
@@ -303,17 +315,25 @@ class Tracker:
         else:
             digits = self._digits(T_meas, T_out, caps, ts, palm_weight, timings)
             error = math.nan if marker is None else float(marker.reprojection_error_px)
-            pose = HandPose(self._frame_index, ts, palm_status, T_out.copy(), error,
-                            digits, timings,
-                            palm_source=None if marker is None else marker.source.value)
+            pose = HandPose(
+                self._frame_index,
+                ts,
+                palm_status,
+                T_out.copy(),
+                error,
+                digits,
+                timings,
+                palm_source=None if marker is None else marker.source.value,
+            )
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
         self._frame_index += 1
         return pose
 
     # ------------------------------------------------------------------ internals
 
-    def _palm(self, marker: MarkerPose | None, ts: float
-              ) -> tuple[PalmStatus, np.ndarray | None, np.ndarray | None, float]:
+    def _palm(
+        self, marker: MarkerPose | None, ts: float
+    ) -> tuple[PalmStatus, np.ndarray | None, np.ndarray | None, float]:
         """Status, the pose to measure rays with, the pose to report, and a weight (0–1)
         that scales digit confidences when the palm is only predicted."""
         gap = self.options.gaps
@@ -326,13 +346,24 @@ class Tracker:
         if self._full and unseen <= gap.predict_s:
             T_pred = self._palm_filter.predict(ts, unseen)
             if T_pred is not None:
-                return (PalmStatus.PREDICTED, T_pred, T_pred,
-                        gap.confidence(unseen) / gap.confidence_start)
+                return (
+                    PalmStatus.PREDICTED,
+                    T_pred,
+                    T_pred,
+                    gap.confidence(unseen) / gap.confidence_start,
+                )
         self._palm_filter.reset()
         return PalmStatus.LOST, None, None, 0.0
 
-    def _digits(self, T_meas: np.ndarray, T_out: np.ndarray, caps, ts: float,
-                palm_weight: float, timings: dict[str, float]) -> tuple[DigitPose, ...]:
+    def _digits(
+        self,
+        T_meas: np.ndarray,
+        T_out: np.ndarray,
+        caps,
+        ts: float,
+        palm_weight: float,
+        timings: dict[str, float],
+    ) -> tuple[DigitPose, ...]:
         hand = self.glove.hand
         opts = self.options
         t_fingertip = t_ik = 0.0
@@ -357,10 +388,15 @@ class Tracker:
             if caps.seen[i]:
                 ta = time.perf_counter()
                 if self._full:
-                    est = estimate_on_surface(digit, self._profiles.profiles[i], C_palm,
-                                              e_palm[i],
-                                              self._continuity_guess(i, ts),
-                                              start_rad=self._fit_start(i), hits=hits[i])
+                    est = estimate_on_surface(
+                        digit,
+                        self._profiles.profiles[i],
+                        C_palm,
+                        e_palm[i],
+                        self._continuity_guess(i, ts),
+                        start_rad=self._fit_start(i),
+                        hits=hits[i],
+                    )
                     if est.gap_mm <= opts.max_gap_mm:
                         self._branch_update(i, est, ts)
                     tb = time.perf_counter()
@@ -370,8 +406,7 @@ class Tracker:
                     C, e = ray_in_palm(T_meas, rays[i])
                     hit = nearest_on_trajectory(C, e, self._trajectories[i])
                     tb = time.perf_counter()
-                    result = solve_ccd(digit, hit.point_palm, self._angles[i],
-                                       options=opts.ccd)
+                    result = solve_ccd(digit, hit.point_palm, self._angles[i], options=opts.ccd)
                     gap, quality, raw = hit.gap_mm, 1.0, result.angles_rad
                     residual, iterations = result.residual_mm, result.iterations
                 tc = time.perf_counter()
@@ -382,15 +417,25 @@ class Tracker:
             if measured is not None:
                 raw, gap, quality, residual, iterations = measured
                 angles = self._filtered(i, raw, ts)
-                confidence = (float(caps.confidence[i]) * quality * palm_weight
-                              * math.exp(-((gap / (0.25 * opts.max_gap_mm)) ** 2)))
+                confidence = (
+                    float(caps.confidence[i])
+                    * quality
+                    * palm_weight
+                    * math.exp(-((gap / (0.25 * opts.max_gap_mm)) ** 2))
+                )
                 # no velocity across an acquisition: the pose before it is not this finger's
                 self._before[i] = self._angles[i] if self._tracked_last[i] else angles
                 self._angles[i] = angles
                 self._last_seen_s[i] = ts
-                found.append((DigitStatus.TRACKED, confidence, px, angles.copy(),
-                              {"gap_mm": gap, "ik_residual_mm": residual,
-                               "ik_iterations": iterations}))
+                found.append(
+                    (
+                        DigitStatus.TRACKED,
+                        confidence,
+                        px,
+                        angles.copy(),
+                        {"gap_mm": gap, "ik_residual_mm": residual, "ik_iterations": iterations},
+                    )
+                )
                 continue
             # not seen, or seen where the hand model cannot put it
             if self._full:
@@ -398,13 +443,15 @@ class Tracker:
                 status = DigitStatus.PREDICTED if c > 0.0 else DigitStatus.LOST
             else:
                 c, status = 0.0, DigitStatus.LOST
-            found.append((status, c, px if caps.seen[i] else _NAN2, self._angles[i].copy(),
-                          {}))
+            found.append((status, c, px if caps.seen[i] else _NAN2, self._angles[i].copy(), {}))
         tips = hand.tips_palm(np.stack([f[3] for f in found]))
         tips_camera = tips @ T_out[:3, :3].T + T_out[:3, 3]
-        digits = [DigitPose(name, status, c, px, tips_camera[i], tips[i], angles, **extra)
-                  for i, (name, (status, c, px, angles, extra))
-                  in enumerate(zip(DIGITS, found, strict=True))]
+        digits = [
+            DigitPose(name, status, c, px, tips_camera[i], tips[i], angles, **extra)
+            for i, (name, (status, c, px, angles, extra)) in enumerate(
+                zip(DIGITS, found, strict=True)
+            )
+        ]
         timings["fingertip_ms"] = t_fingertip * 1e3
         timings["ik_ms"] = t_ik * 1e3
         self._tracked_last = np.array([d.status is DigitStatus.TRACKED for d in digits])
@@ -449,8 +496,11 @@ class Tracker:
         """Fold digit i's measured (abduction, θ2) into its branch predictor, with the
         noise its geometry implies."""
         bs = self._branches[i].settings
-        std = (bs.measurement_rad / max(est.geometry, bs.geometry_floor)
-               if est.solutions > 0 else bs.unintersected_rad)
+        std = (
+            bs.measurement_rad / max(est.geometry, bs.geometry_floor)
+            if est.solutions > 0
+            else bs.unintersected_rad
+        )
         self._branches[i].update(est.angles_rad[[0, 2]], ts, std)
 
     def _filtered(self, i: int, raw: np.ndarray, ts: float) -> np.ndarray:
@@ -470,24 +520,27 @@ class Tracker:
         p = tips @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
         if np.any(p[:, 2] < 50.0):
             return np.full((5, 2), np.nan), np.full(5, np.inf)
-        gate = np.where(self._tracked_last,
-                        self.camera.fx * CAP_GATE_MM / float(np.min(p[:, 2])), np.inf)
+        gate = np.where(
+            self._tracked_last, self.camera.fx * CAP_GATE_MM / float(np.min(p[:, 2])), np.inf
+        )
         return self.camera.project(p), gate
 
     def _hand_roi(self, T_camera_palm: np.ndarray) -> tuple[int, int, int, int] | None:
         """The image box the hand can occupy given the palm pose (None: the whole frame)."""
         return hand_box(T_camera_palm, self._workspace_palm, self.camera)
 
-    def _lost(self, pixels: np.ndarray, timestamp_s: float,
-              timings: dict[str, float]) -> HandPose:
+    def _lost(self, pixels: np.ndarray, timestamp_s: float, timings: dict[str, float]) -> HandPose:
         digits = tuple(
-            DigitPose(name, DigitStatus.LOST, 0.0, pixels[i].copy(), _NAN3, _NAN3,
-                      self._angles[i].copy())
-            for i, name in enumerate(DIGITS))
+            DigitPose(
+                name, DigitStatus.LOST, 0.0, pixels[i].copy(), _NAN3, _NAN3, self._angles[i].copy()
+            )
+            for i, name in enumerate(DIGITS)
+        )
         timings.setdefault("fingertip_ms", 0.0)
         timings.setdefault("ik_ms", 0.0)
         self._tracked_last = np.zeros(5, dtype=bool)
         for f in self._angle_filters:
             f.reset()
-        return HandPose(self._frame_index, float(timestamp_s), PalmStatus.LOST, None,
-                        math.nan, digits, timings)
+        return HandPose(
+            self._frame_index, float(timestamp_s), PalmStatus.LOST, None, math.nan, digits, timings
+        )

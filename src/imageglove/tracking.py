@@ -107,10 +107,8 @@ class FilterSettings:
 
     enabled: bool = True
     angles: OneEuroParams = OneEuroParams(min_cutoff_hz=2.0, beta=100.0, d_cutoff_hz=8.0)
-    palm_translation: OneEuroParams = OneEuroParams(min_cutoff_hz=3.0, beta=2.0,
-                                                    d_cutoff_hz=1.0)
-    palm_rotation: OneEuroParams = OneEuroParams(min_cutoff_hz=3.0, beta=100.0,
-                                                 d_cutoff_hz=1.0)
+    palm_translation: OneEuroParams = OneEuroParams(min_cutoff_hz=3.0, beta=2.0, d_cutoff_hz=1.0)
+    palm_rotation: OneEuroParams = OneEuroParams(min_cutoff_hz=3.0, beta=100.0, d_cutoff_hz=1.0)
 
 
 @dataclass(frozen=True)
@@ -189,8 +187,10 @@ class PalmFilter:
                 out[:3, :3] = cv2.Rodrigues(step)[0] @ self._T[:3, :3]
                 out[:3, 3] = self._trans.filter(T_meas[:3, 3], t_s)
             self._vel_t = _limit((out[:3, 3] - self._T[:3, 3]) / dt, MAX_PREDICT_SPEED_MM_S)
-            self._vel_w = _limit(cv2.Rodrigues(out[:3, :3] @ self._T[:3, :3].T)[0].reshape(3)
-                                 / dt, MAX_PREDICT_SPEED_RAD_S)
+            self._vel_w = _limit(
+                cv2.Rodrigues(out[:3, :3] @ self._T[:3, :3].T)[0].reshape(3) / dt,
+                MAX_PREDICT_SPEED_RAD_S,
+            )
         self._T = out
         self._t = float(t_s)
         return out.copy()
@@ -259,13 +259,13 @@ class BranchPredictor:
         r = float(std) ** 2
         values = [float(v) for v in np.asarray(z, dtype=np.float64).reshape(-1)]
         if self._t is None:
-            v0 = self.settings.initial_velocity_rad_s ** 2
+            v0 = self.settings.initial_velocity_rad_s**2
             self._state = [[x, 0.0, r, 0.0, v0] for x in values]
             self._t = float(t_s)
             return
         dt = max(float(t_s) - self._t, 0.0)
-        q = self.settings.acceleration_rad_s2 ** 2
-        q00, q01, q11 = q * dt ** 4 / 4.0, q * dt ** 3 / 2.0, q * dt * dt
+        q = self.settings.acceleration_rad_s2**2
+        q00, q01, q11 = q * dt**4 / 4.0, q * dt**3 / 2.0, q * dt * dt
         for st, zk in zip(self._state, values, strict=True):
             x, v, p00, p01, p11 = st
             x += dt * v
@@ -275,6 +275,11 @@ class BranchPredictor:
             s = p00 + r
             k0, k1 = p00 / s, p01 / s
             innovation = zk - x
-            st[:] = [x + k0 * innovation, v + k1 * innovation,
-                     (1.0 - k0) * p00, (1.0 - k0) * p01, p11 - k1 * p01]
+            st[:] = [
+                x + k0 * innovation,
+                v + k1 * innovation,
+                (1.0 - k0) * p00,
+                (1.0 - k0) * p01,
+                p11 - k1 * p01,
+            ]
         self._t = float(t_s)

@@ -25,9 +25,11 @@ from imageglove.errors import InputError
 BoardKind = Literal["charuco", "chessboard"]
 
 #: Accepted ``--board`` forms, quoted in every parse error.
-BOARD_FORMS = ("charuco:SXxSY:SQUARE_MM:MARKER_MM[:DICT] (squares across x down, e.g. "
-               "charuco:6x8:25:18:DICT_5X5_100) or chessboard:CXxCY:SQUARE_MM (inner corners, "
-               "OpenCV's patternSize, e.g. chessboard:9x6:25)")
+BOARD_FORMS = (
+    "charuco:SXxSY:SQUARE_MM:MARKER_MM[:DICT] (squares across x down, e.g. "
+    "charuco:6x8:25:18:DICT_5X5_100) or chessboard:CXxCY:SQUARE_MM (inner corners, "
+    "OpenCV's patternSize, e.g. chessboard:9x6:25)"
+)
 
 
 @dataclass(frozen=True)
@@ -68,15 +70,20 @@ class CalibrationBoard:
             raise InputError(
                 f"a {self.kind} board needs at least {least}x{least} squares, got "
                 f"{self.squares_x}x{self.squares_y}"
-                + (" (a chessboard spec gives INNER corners: 9x6 means 10x7 squares)"
-                   if self.kind == "chessboard" else ""))
+                + (
+                    " (a chessboard spec gives INNER corners: 9x6 means 10x7 squares)"
+                    if self.kind == "chessboard"
+                    else ""
+                )
+            )
         if self.squares_x * self.squares_y > 10_000:
             raise InputError(f"board of {self.squares_x}x{self.squares_y} squares is too big")
         sq = float(self.square_mm)
         mk = float(self.marker_mm)
         if not (math.isfinite(sq) and sq > 0):
-            raise InputError(f"board square size must be a positive number of mm, got "
-                             f"{self.square_mm}")
+            raise InputError(
+                f"board square size must be a positive number of mm, got {self.square_mm}"
+            )
         object.__setattr__(self, "square_mm", sq)
         object.__setattr__(self, "marker_mm", mk)
         if self.kind == "chessboard":
@@ -84,21 +91,28 @@ class CalibrationBoard:
                 raise InputError("a chessboard has no markers: leave marker_mm at 0")
             return
         if not (math.isfinite(mk) and 0 < mk < sq):
-            raise InputError(f"ChArUco marker size must be between 0 and the square size "
-                             f"({sq:g} mm), got {self.marker_mm}")
+            raise InputError(
+                f"ChArUco marker size must be between 0 and the square size "
+                f"({sq:g} mm), got {self.marker_mm}"
+            )
         name = str(self.dictionary)
         if not re.fullmatch(r"DICT_\w+", name) or not isinstance(
-                getattr(cv2.aruco, name, None), int):
+            getattr(cv2.aruco, name, None), int
+        ):
             raise InputError(f"unknown ArUco dictionary {name!r}; use e.g. DICT_5X5_100")
         if name.startswith("DICT_4X4"):
-            raise InputError(f"board dictionary {name} would be confused with the palm marker "
-                             "(DICT_4X4_50); use a 5x5 or larger one, e.g. DICT_5X5_100")
+            raise InputError(
+                f"board dictionary {name} would be confused with the palm marker "
+                "(DICT_4X4_50); use a 5x5 or larger one, e.g. DICT_5X5_100"
+            )
         n_markers = (self.squares_x * self.squares_y) // 2
         size = _dictionary(name).bytesList.shape[0]
         if n_markers > size:
-            raise InputError(f"a {self.squares_x}x{self.squares_y} ChArUco board needs "
-                             f"{n_markers} markers but {name} has only {size}; use a bigger "
-                             "dictionary (e.g. DICT_5X5_250) or fewer squares")
+            raise InputError(
+                f"a {self.squares_x}x{self.squares_y} ChArUco board needs "
+                f"{n_markers} markers but {name} has only {size}; use a bigger "
+                "dictionary (e.g. DICT_5X5_250) or fewer squares"
+            )
 
     # ------------------------------------------------------------------ geometry
 
@@ -138,19 +152,25 @@ class CalibrationBoard:
         ChArUco: indexed by ChArUco corner id (origin at the pattern's top-left corner).
         """
         if self.kind == "charuco":
-            return np.asarray(self.cv_board().getChessboardCorners(),
-                              dtype=np.float64).reshape(-1, 3)
+            return np.asarray(self.cv_board().getChessboardCorners(), dtype=np.float64).reshape(
+                -1, 3
+            )
         cx, cy = self.inner_corners
         jj, ii = np.meshgrid(np.arange(cx), np.arange(cy))
-        return np.column_stack((jj.ravel() * self.square_mm, ii.ravel() * self.square_mm,
-                                np.zeros(cx * cy)))
+        return np.column_stack(
+            (jj.ravel() * self.square_mm, ii.ravel() * self.square_mm, np.zeros(cx * cy))
+        )
 
     def cv_board(self) -> cv2.aruco.CharucoBoard:
         """The OpenCV ChArUco board (mm); ChArUco boards only."""
         if self.kind != "charuco":
             raise InputError("a chessboard has no ChArUco board object")
-        return cv2.aruco.CharucoBoard((self.squares_x, self.squares_y), self.square_mm,
-                                      self.marker_mm, _dictionary(self.dictionary))
+        return cv2.aruco.CharucoBoard(
+            (self.squares_x, self.squares_y),
+            self.square_mm,
+            self.marker_mm,
+            _dictionary(self.dictionary),
+        )
 
     # ------------------------------------------------------------------ printing
 
@@ -183,8 +203,7 @@ class CalibrationBoard:
         width = int(math.ceil((w_mm + 2 * margin) * ppm - 1e-9))
         height = int(math.ceil((h_mm + 2 * margin) * ppm - 1e-9))
         if width * height > 400e6:
-            raise InputError(f"board image of {width}x{height} pixels is too big; lower "
-                             "px_per_mm")
+            raise InputError(f"board image of {width}x{height} pixels is too big; lower px_per_mm")
         x = (np.arange(width) + 0.5) / ppm - margin  # mm, pattern frame
         y = (np.arange(height) + 0.5) / ppm - margin
         col = np.floor(x / self.square_mm).astype(np.int64)
@@ -197,16 +216,18 @@ class CalibrationBoard:
             self._draw_markers(img, x, y, col, row)
         return img
 
-    def _draw_markers(self, img: np.ndarray, x: np.ndarray, y: np.ndarray,
-                      col: np.ndarray, row: np.ndarray) -> None:
+    def _draw_markers(
+        self, img: np.ndarray, x: np.ndarray, y: np.ndarray, col: np.ndarray, row: np.ndarray
+    ) -> None:
         """Paint each white square's marker, sampling its bit cells at pixel centres."""
         d = _dictionary(self.dictionary)
         bits = int(d.markerSize) + 2  # with the one-cell black border
         cell_mm = self.marker_mm / bits
         inset = (self.square_mm - self.marker_mm) / 2.0
         # Marker ids run over the white squares in row-major order (OpenCV's layout).
-        white = [(r, c) for r in range(self.squares_y) for c in range(self.squares_x)
-                 if (r + c) % 2 == 1]
+        white = [
+            (r, c) for r in range(self.squares_y) for c in range(self.squares_x) if (r + c) % 2 == 1
+        ]
         for marker_id, (r, c) in enumerate(white):
             x0 = c * self.square_mm + inset
             y0 = r * self.square_mm + inset
@@ -223,17 +244,23 @@ class CalibrationBoard:
         """One line for reports and the printed kit, e.g. ``"ChArUco 6x8 squares of 25 mm,
         18 mm markers (DICT_5X5_100)"``."""
         if self.kind == "charuco":
-            return (f"ChArUco {self.squares_x}x{self.squares_y} squares of {self.square_mm:g} "
-                    f"mm, {self.marker_mm:g} mm markers ({self.dictionary})")
+            return (
+                f"ChArUco {self.squares_x}x{self.squares_y} squares of {self.square_mm:g} "
+                f"mm, {self.marker_mm:g} mm markers ({self.dictionary})"
+            )
         cx, cy = self.inner_corners
-        return (f"chessboard {self.squares_x}x{self.squares_y} squares of "
-                f"{self.square_mm:g} mm ({cx}x{cy} inner corners)")
+        return (
+            f"chessboard {self.squares_x}x{self.squares_y} squares of "
+            f"{self.square_mm:g} mm ({cx}x{cy} inner corners)"
+        )
 
     def spec(self) -> str:
         """The ``--board`` text that parses back to this board (``parse_board``)."""
         if self.kind == "charuco":
-            return (f"charuco:{self.squares_x}x{self.squares_y}:{self.square_mm:g}:"
-                    f"{self.marker_mm:g}:{self.dictionary}")
+            return (
+                f"charuco:{self.squares_x}x{self.squares_y}:{self.square_mm:g}:"
+                f"{self.marker_mm:g}:{self.dictionary}"
+            )
         cx, cy = self.inner_corners
         return f"chessboard:{cx}x{cy}:{self.square_mm:g}"
 
@@ -287,8 +314,9 @@ def parse_board(text: str) -> CalibrationBoard:
             raise bad("a ChArUco spec has 4 or 5 fields")
         sx, sy = grid(parts[1])
         dictionary = parts[4].strip().upper() if len(parts) == 5 else "DICT_5X5_100"
-        return CalibrationBoard("charuco", sx, sy, mm(parts[2], "square size"),
-                                mm(parts[3], "marker size"), dictionary)
+        return CalibrationBoard(
+            "charuco", sx, sy, mm(parts[2], "square size"), mm(parts[3], "marker size"), dictionary
+        )
     if kind == "chessboard":
         if len(parts) != 3:
             raise bad("a chessboard spec has 3 fields")

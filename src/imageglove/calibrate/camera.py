@@ -178,8 +178,17 @@ class ViewResult:
 
 
 #: Names of the 3×3 zones of the image, row-major from the top-left.
-ZONE_NAMES = ("top-left", "top", "top-right", "left", "centre", "right", "bottom-left",
-              "bottom", "bottom-right")
+ZONE_NAMES = (
+    "top-left",
+    "top",
+    "top-right",
+    "left",
+    "centre",
+    "right",
+    "bottom-left",
+    "bottom",
+    "bottom-right",
+)
 
 
 @dataclass(frozen=True)
@@ -212,11 +221,15 @@ class Coverage:
         if not self.missing_zones:
             return f"coverage {self.verdict}: corners reach {pct}"
         where = _join(self.missing_zones)
-        advice = (f"few corners near the {where}; add views with the board there, "
-                  "reaching the image edges")
+        advice = (
+            f"few corners near the {where}; add views with the board there, "
+            "reaching the image edges"
+        )
         if self.verdict == "poor":
-            return (f"coverage too poor ({pct}): {advice}; distortion away from the "
-                    "covered area is extrapolated")
+            return (
+                f"coverage too poor ({pct}): {advice}; distortion away from the "
+                "covered area is extrapolated"
+            )
         return f"coverage {self.verdict} ({pct}): {advice}"
 
 
@@ -281,8 +294,7 @@ def detect_board(gray: np.ndarray, board: CalibrationBoard) -> Detection | None:
     """
     g = np.asarray(gray)
     if g.ndim != 2 or g.dtype != np.uint8:
-        raise InputError(f"detect_board needs an (H, W) uint8 grey image, got {g.shape} "
-                         f"{g.dtype}")
+        raise InputError(f"detect_board needs an (H, W) uint8 grey image, got {g.shape} {g.dtype}")
     if board.kind == "chessboard":
         found, corners = cv2.findChessboardCorners(g, board.inner_corners)
         if not found:
@@ -364,8 +376,7 @@ def _layouts(board: CalibrationBoard) -> list[np.ndarray]:
         return [np.arange(board.corner_count)]
     cx, cy = board.inner_corners
     grid = np.arange(cx * cy).reshape(cy, cx)
-    return [grid.ravel(), grid[::-1, ::-1].ravel(), grid[::-1, :].ravel(),
-            grid[:, ::-1].ravel()]
+    return [grid.ravel(), grid[::-1, ::-1].ravel(), grid[::-1, :].ravel(), grid[:, ::-1].ravel()]
 
 
 def view_shift_px(a: BoardView, b: BoardView, board: CalibrationBoard) -> float:
@@ -388,8 +399,9 @@ def view_shift_px(a: BoardView, b: BoardView, board: CalibrationBoard) -> float:
     return best
 
 
-def view_verdict(view: BoardView, kept: Sequence[BoardView], board: CalibrationBoard,
-                 criteria: ViewCriteria) -> str | None:
+def view_verdict(
+    view: BoardView, kept: Sequence[BoardView], board: CalibrationBoard, criteria: ViewCriteria
+) -> str | None:
     """Why ``view`` should not be used, given the views ``kept`` so far (None: use it)."""
     n = len(view.detection.ids)
     need = criteria.corners_needed(board)
@@ -398,37 +410,48 @@ def view_verdict(view: BoardView, kept: Sequence[BoardView], board: CalibrationB
     if n < need:
         return f"only {n} board corners (need {need}); show more of the board"
     if board.kind == "charuco" and board.cv_board().checkCharucoCornersCollinear(
-            view.detection.ids.reshape(-1, 1).astype(np.int32)):
+        view.detection.ids.reshape(-1, 1).astype(np.int32)
+    ):
         return "the corners found lie on one line; show more of the board"
     if view.edge_width_px > criteria.max_edge_px:
-        return (f"blurred: edges {view.edge_width_px:.1f} px wide (limit "
-                f"{criteria.max_edge_px:g}); hold the board still, add light, refocus")
+        return (
+            f"blurred: edges {view.edge_width_px:.1f} px wide (limit "
+            f"{criteria.max_edge_px:g}); hold the board still, add light, refocus"
+        )
     for other in kept:
         shift = view_shift_px(view, other, board)
         if shift < criteria.duplicate_px:
-            return (f"near-duplicate of {other.name} (corners moved {shift:.1f} px); move or "
-                    "tilt the board between views")
+            return (
+                f"near-duplicate of {other.name} (corners moved {shift:.1f} px); move or "
+                "tilt the board between views"
+            )
     return None
 
 
 def _markers_only_reason(det: Detection, board: CalibrationBoard) -> str:
     n_markers = (board.squares_x * board.squares_y) // 2
     if det.max_marker_id >= n_markers:
-        return (f"marker id {det.max_marker_id} seen but a {board.squares_x}x"
-                f"{board.squares_y} board has ids 0-{n_markers - 1}: the --board squares do "
-                "not match the printed board")
-    return (f"{det.markers} board markers but no corners: too blurred or too far, or the "
-            f"--board squares ({board.squares_x}x{board.squares_y}) do not match the "
-            "printed board")
+        return (
+            f"marker id {det.max_marker_id} seen but a {board.squares_x}x"
+            f"{board.squares_y} board has ids 0-{n_markers - 1}: the --board squares do "
+            "not match the printed board"
+        )
+    return (
+        f"{det.markers} board markers but no corners: too blurred or too far, or the "
+        f"--board squares ({board.squares_x}x{board.squares_y}) do not match the "
+        "printed board"
+    )
 
 
-def select_views(views: Sequence[tuple[str, BoardView | None]], board: CalibrationBoard,
-                 criteria: ViewCriteria) -> tuple[list[BoardView], list[RejectedView]]:
+def select_views(
+    views: Sequence[tuple[str, BoardView | None]], board: CalibrationBoard, criteria: ViewCriteria
+) -> tuple[list[BoardView], list[RejectedView]]:
     """Split views into usable and rejected ones.
 
     Sharper views are considered first, so of a pair of near-duplicates the sharper one is
     kept. Both lists come back in input order.
     """
+
     def width(i: int) -> float:
         v = views[i][1]
         return math.inf if v is None else v.edge_width_px
@@ -438,21 +461,29 @@ def select_views(views: Sequence[tuple[str, BoardView | None]], board: Calibrati
     for i in sorted(range(len(views)), key=lambda i: (width(i), i)):
         view = views[i][1]
         if view is None:
-            reasons[i] = "no ChArUco board found" if board.kind == "charuco" else \
-                "no chessboard found"
+            reasons[i] = (
+                "no ChArUco board found" if board.kind == "charuco" else "no chessboard found"
+            )
             continue
         why = view_verdict(view, list(kept.values()), board, criteria)
         if why is None:
             kept[i] = view
         else:
             reasons[i] = why
-    return ([kept[i] for i in sorted(kept)],
-            [RejectedView(views[i][0], reasons[i]) for i in sorted(reasons)])
+    return (
+        [kept[i] for i in sorted(kept)],
+        [RejectedView(views[i][0], reasons[i]) for i in sorted(reasons)],
+    )
 
 
-def collect_views(frames: Iterable[tuple[str, np.ndarray]], board: CalibrationBoard, *,
-                  views: int, criteria: ViewCriteria = ViewCriteria(),
-                  on_view: object = None) -> list[BoardView]:
+def collect_views(
+    frames: Iterable[tuple[str, np.ndarray]],
+    board: CalibrationBoard,
+    *,
+    views: int,
+    criteria: ViewCriteria = ViewCriteria(),
+    on_view: object = None,
+) -> list[BoardView]:
     """Live capture's selection: keep each frame whose view is sharp and new until ``views``
     are kept or ``frames`` ends.
 
@@ -489,8 +520,9 @@ def collect_views(frames: Iterable[tuple[str, np.ndarray]], board: CalibrationBo
 # ----------------------------------------------------------------------------- coverage
 
 
-def image_coverage(views: Sequence[BoardView], image_size: tuple[int, int], *,
-                   columns: int = 8) -> Coverage:
+def image_coverage(
+    views: Sequence[BoardView], image_size: tuple[int, int], *, columns: int = 8
+) -> Coverage:
     """Which parts of the image the views' corners reach.
 
     Parameters
@@ -511,10 +543,19 @@ def image_coverage(views: Sequence[BoardView], image_size: tuple[int, int], *,
     fraction = float(cells.mean())
     zr = np.array_split(np.arange(rows), 3)
     zc = np.array_split(np.arange(columns), 3)
-    missing = tuple(ZONE_NAMES[3 * i + j] for i in range(3) for j in range(3)
-                    if cells[np.ix_(zr[i], zc[j])].mean() < 0.5)
-    verdict = ("good" if fraction >= Coverage.GOOD and not missing else
-               "poor" if fraction < Coverage.POOR else "fair")
+    missing = tuple(
+        ZONE_NAMES[3 * i + j]
+        for i in range(3)
+        for j in range(3)
+        if cells[np.ix_(zr[i], zc[j])].mean() < 0.5
+    )
+    verdict = (
+        "good"
+        if fraction >= Coverage.GOOD and not missing
+        else "poor"
+        if fraction < Coverage.POOR
+        else "fair"
+    )
     cells.setflags(write=False)
     return Coverage(cells, fraction, missing, verdict)
 
@@ -522,11 +563,16 @@ def image_coverage(views: Sequence[BoardView], image_size: tuple[int, int], *,
 # ----------------------------------------------------------------------------- calibration
 
 
-def calibrate_views(views: Sequence[BoardView], board: CalibrationBoard,
-                    image_size: tuple[int, int], *, flags: Iterable[CalibFlag] = (),
-                    criteria: ViewCriteria = ViewCriteria(),
-                    rejected: Sequence[RejectedView] = (),
-                    drop_outliers: bool = False) -> CameraCalibration:
+def calibrate_views(
+    views: Sequence[BoardView],
+    board: CalibrationBoard,
+    image_size: tuple[int, int],
+    *,
+    flags: Iterable[CalibFlag] = (),
+    criteria: ViewCriteria = ViewCriteria(),
+    rejected: Sequence[RejectedView] = (),
+    drop_outliers: bool = False,
+) -> CameraCalibration:
     """Calibrate the camera from usable views (``select_views``' first list).
 
     Parameters
@@ -557,19 +603,24 @@ def calibrate_views(views: Sequence[BoardView], board: CalibrationBoard,
     w, h = image_size
     obj_all = board.object_points()
     obj = [np.ascontiguousarray(obj_all[v.detection.ids], dtype=np.float32) for v in views]
-    img = [np.ascontiguousarray(v.detection.corners_px, dtype=np.float32).reshape(-1, 1, 2)
-           for v in views]
+    img = [
+        np.ascontiguousarray(v.detection.corners_px, dtype=np.float32).reshape(-1, 1, 2)
+        for v in views
+    ]
     # Only the ratio fx/fy of the initial matrix matters (CALIB_FIX_ASPECT_RATIO keeps it 1).
     # Otherwise pass no initial guess at all, exactly as OpenCV's reference run does.
     K0: Any = np.eye(3) if CalibFlag.FIX_ASPECT_RATIO in flag_set else None
     no_dist: Any = None
     try:
         (rms, K, dist, rvecs, tvecs, std_intr, _, per_view) = cv2.calibrateCameraExtended(
-            obj, img, (w, h), K0, no_dist, flags=cv_flags)
+            obj, img, (w, h), K0, no_dist, flags=cv_flags
+        )
     except cv2.error as exc:
-        raise InputError(f"OpenCV could not calibrate from these {len(views)} views "
-                         f"({str(exc).strip().splitlines()[-1]}); take views with the board "
-                         "tilted in different directions") from None
+        raise InputError(
+            f"OpenCV could not calibrate from these {len(views)} views "
+            f"({str(exc).strip().splitlines()[-1]}); take views with the board "
+            "tilted in different directions"
+        ) from None
     errors = np.asarray(per_view, dtype=np.float64).reshape(-1)
     median = float(np.median(errors))
     limit = max(criteria.outlier_factor * median, criteria.outlier_min_px)
@@ -579,20 +630,41 @@ def calibrate_views(views: Sequence[BoardView], board: CalibrationBoard,
         T[:3, :3] = cv2.Rodrigues(rv)[0]
         T[:3, 3] = np.asarray(tv).reshape(3)
         T.setflags(write=False)
-        results.append(ViewResult(v.name, len(v.detection.ids), float(e), v.edge_width_px,
-                                  T, bool(e > limit)))
+        results.append(
+            ViewResult(v.name, len(v.detection.ids), float(e), v.edge_width_px, T, bool(e > limit))
+        )
     if drop_outliers and any(r.outlier for r in results):
         keep = [v for v, r in zip(views, results, strict=True) if not r.outlier]
-        dropped = [RejectedView(r.name, f"outlier: reprojection error {r.error_px:.2f} px "
-                                        f"(limit {limit:.2f})") for r in results if r.outlier]
-        return calibrate_views(keep, board, image_size, flags=flag_set, criteria=criteria,
-                               rejected=[*rejected, *dropped], drop_outliers=False)
+        dropped = [
+            RejectedView(
+                r.name, f"outlier: reprojection error {r.error_px:.2f} px (limit {limit:.2f})"
+            )
+            for r in results
+            if r.outlier
+        ]
+        return calibrate_views(
+            keep,
+            board,
+            image_size,
+            flags=flag_set,
+            criteria=criteria,
+            rejected=[*rejected, *dropped],
+            drop_outliers=False,
+        )
     n_dist = 8 if CalibFlag.RATIONAL_MODEL in flag_set else 5
     camera = CameraModel(K, np.asarray(dist, dtype=np.float64).reshape(-1)[:n_dist], w, h)
-    std = np.asarray(std_intr, dtype=np.float64).reshape(-1)[:4 + n_dist]
+    std = np.asarray(std_intr, dtype=np.float64).reshape(-1)[: 4 + n_dist]
     std.setflags(write=False)
-    return CameraCalibration(camera, float(rms), tuple(results), tuple(rejected),
-                             image_coverage(views, image_size), board, flag_set, std)
+    return CameraCalibration(
+        camera,
+        float(rms),
+        tuple(results),
+        tuple(rejected),
+        image_coverage(views, image_size),
+        board,
+        flag_set,
+        std,
+    )
 
 
 def _too_few_message(usable: int, need: int, rejected: Sequence[RejectedView]) -> str:
@@ -606,9 +678,14 @@ def _too_few_message(usable: int, need: int, rejected: Sequence[RejectedView]) -
     return msg + "; take more photos of the board from different angles"
 
 
-def calibrate_images(images: Iterable[tuple[str, np.ndarray]], board: CalibrationBoard, *,
-                     flags: Iterable[CalibFlag] = (), criteria: ViewCriteria = ViewCriteria(),
-                     drop_outliers: bool = False) -> CameraCalibration:
+def calibrate_images(
+    images: Iterable[tuple[str, np.ndarray]],
+    board: CalibrationBoard,
+    *,
+    flags: Iterable[CalibFlag] = (),
+    criteria: ViewCriteria = ViewCriteria(),
+    drop_outliers: bool = False,
+) -> CameraCalibration:
     """Detect, select and calibrate: the whole of ``imageglove calibrate camera IMAGES``.
 
     Parameters
@@ -631,14 +708,17 @@ def calibrate_images(images: Iterable[tuple[str, np.ndarray]], board: Calibratio
     for name, gray in images:
         g = np.asarray(gray)
         if g.ndim != 2 or g.dtype != np.uint8:
-            raise InputError(f"{name}: expected an (H, W) uint8 grey image, got {g.shape} "
-                             f"{g.dtype}")
+            raise InputError(
+                f"{name}: expected an (H, W) uint8 grey image, got {g.shape} {g.dtype}"
+            )
         this = (g.shape[1], g.shape[0])
         if size is None:
             size, first = this, name
         elif this != size:
-            raise InputError(f"{name} is {this[0]}x{this[1]} but {first} is "
-                             f"{size[0]}x{size[1]}; calibrate one resolution at a time")
+            raise InputError(
+                f"{name} is {this[0]}x{this[1]} but {first} is "
+                f"{size[0]}x{size[1]}; calibrate one resolution at a time"
+            )
         measured.append((name, measure_view(name, g, board)))
     if size is None:
         raise InputError("no images to calibrate from")
@@ -646,23 +726,34 @@ def calibrate_images(images: Iterable[tuple[str, np.ndarray]], board: Calibratio
     if not any(len(v.detection.ids) for v in found):
         raise InputError(_not_found_message(board, len(measured), found))
     kept, rejected = select_views(measured, board, criteria)
-    return calibrate_views(kept, board, size, flags=flags, criteria=criteria,
-                           rejected=rejected, drop_outliers=drop_outliers)
+    return calibrate_views(
+        kept,
+        board,
+        size,
+        flags=flags,
+        criteria=criteria,
+        rejected=rejected,
+        drop_outliers=drop_outliers,
+    )
 
 
-def _not_found_message(board: CalibrationBoard, n_images: int,
-                       found: Sequence[BoardView]) -> str:
+def _not_found_message(board: CalibrationBoard, n_images: int, found: Sequence[BoardView]) -> str:
     where = f"in any of the {n_images} images" if n_images > 1 else "in the image"
     if board.kind == "chessboard":
         cx, cy = board.inner_corners
-        return (f"no chessboard with {cx}x{cy} inner corners found {where}; --board "
-                f"chessboard:CXxCY counts INNER corners (a board of {cx + 1}x{cy + 1} squares "
-                "is chessboard:" f"{cx}x{cy}), and the whole board must be in view")
+        return (
+            f"no chessboard with {cx}x{cy} inner corners found {where}; --board "
+            f"chessboard:CXxCY counts INNER corners (a board of {cx + 1}x{cy + 1} squares "
+            "is chessboard:"
+            f"{cx}x{cy}), and the whole board must be in view"
+        )
     if found:
         best = max(found, key=lambda v: v.detection.max_marker_id)
         return f"no ChArUco corners {where}: " + _markers_only_reason(best.detection, board)
-    return (f"no {board.describe()} found {where}; check --board matches the printed board "
-            "and that the board is well lit and in focus")
+    return (
+        f"no {board.describe()} found {where}; check --board matches the printed board "
+        "and that the board is well lit and in focus"
+    )
 
 
 # ----------------------------------------------------------------------------- files
@@ -680,11 +771,11 @@ def image_files(paths: Iterable[str | Path]) -> list[Path]:
     for raw in paths:
         p = Path(raw)
         if p.is_dir():
-            found = sorted(q for q in p.iterdir()
-                           if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES)
+            found = sorted(
+                q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES
+            )
             if not found:
-                raise InputError(f"{p}: no images ({', '.join(IMAGE_SUFFIXES)}) in this "
-                                 "folder")
+                raise InputError(f"{p}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
             out += found
         elif p.is_file():
             out.append(p)
@@ -708,8 +799,10 @@ def read_gray(path: Path) -> np.ndarray:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     gray = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
     if gray is None:
-        raise InputError(f"{path}: not a readable image (corrupt or not an image file); "
-                         "remove it or re-export it")
+        raise InputError(
+            f"{path}: not a readable image (corrupt or not an image file); "
+            "remove it or re-export it"
+        )
     return gray
 
 

@@ -76,7 +76,12 @@ MAX_BACKGROUND_FP = 0.002
 #: Simulated changes each space is tested under: exposure gain, and linear-light gains of
 #: red and blue (a light some 400 K warmer or cooler than during calibration).
 PERTURBATIONS: tuple[tuple[float, float, float], ...] = (
-    (1.0, 1.0, 1.0), (0.7, 0.7, 0.7), (1.3, 1.3, 1.3), (1.08, 1.0, 0.92), (0.93, 1.0, 1.07))
+    (1.0, 1.0, 1.0),
+    (0.7, 0.7, 0.7),
+    (1.3, 1.3, 1.3),
+    (1.08, 1.0, 0.92),
+    (0.93, 1.0, 1.07),
+)
 #: Weight of a background false positive against a missed cap pixel in a space's error: a
 #: background pixel taken for a cap can become a wrong fingertip, a missed one only shrinks
 #: the cap.
@@ -160,8 +165,9 @@ def apply_gains(rgb: np.ndarray, gains_rgb: np.ndarray) -> np.ndarray:
     return np.rint(_to_srgb(_to_linear(rgb) * np.asarray(gains_rgb))).astype(np.uint8)
 
 
-def paper_gains(frame_rgb: np.ndarray, T_camera_palm: np.ndarray, glove: GloveProfile,
-                camera: CameraModel) -> np.ndarray | None:
+def paper_gains(
+    frame_rgb: np.ndarray, T_camera_palm: np.ndarray, glove: GloveProfile, camera: CameraModel
+) -> np.ndarray | None:
     """White-balance gains (3,) from the marker's paper quiet zone, linear light, green
     kept; None when the paper is not bright enough or is clipped."""
     s = glove.marker.size_mm
@@ -195,8 +201,9 @@ def paper_gains(frame_rgb: np.ndarray, T_camera_palm: np.ndarray, glove: GlovePr
 # --------------------------------------------------------------------------- caps
 
 
-def hand_box(T_camera_palm: np.ndarray, glove: GloveProfile, camera: CameraModel
-             ) -> tuple[int, int, int, int] | None:
+def hand_box(
+    T_camera_palm: np.ndarray, glove: GloveProfile, camera: CameraModel
+) -> tuple[int, int, int, int] | None:
     """(x0, y0, x1, y1) pixels the hand can occupy, clipped to the frame (the tracker's
     search box, ``pipeline.hand_box``); None when the hand is behind the camera or out of
     view."""
@@ -206,8 +213,9 @@ def hand_box(T_camera_palm: np.ndarray, glove: GloveProfile, camera: CameraModel
     return box
 
 
-def find_caps(box_rgb: np.ndarray, gains_rgb: np.ndarray, reference_rgb: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+def find_caps(
+    box_rgb: np.ndarray, gains_rgb: np.ndarray, reference_rgb: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Each cap's region in a (white-balanced with ``gains_rgb``) image of the hand.
 
     Returns
@@ -264,9 +272,14 @@ def find_caps(box_rgb: np.ndarray, gains_rgb: np.ndarray, reference_rgb: np.ndar
     return caps, near_caps
 
 
-def frame_samples(frame_bgr: np.ndarray, index: int, T_camera_palm: np.ndarray,
-                  glove: GloveProfile, camera: CameraModel, gains: np.ndarray
-                  ) -> FrameSamples | None:
+def frame_samples(
+    frame_bgr: np.ndarray,
+    index: int,
+    T_camera_palm: np.ndarray,
+    glove: GloveProfile,
+    camera: CameraModel,
+    gains: np.ndarray,
+) -> FrameSamples | None:
     """The cap and background pixels of one frame with a palm pose, white-balanced with
     ``gains`` (``paper_gains``) to find the caps; None when the hand box is out of view."""
     rgb = frame_bgr[..., ::-1]
@@ -297,8 +310,9 @@ def _cov_floor(space: str) -> float:
     return float(np.sum((x[1] - x[0]) ** 2)) / 4.0
 
 
-def _fit_gaussian(x: np.ndarray, floor: float, *, iterations: int = 3
-                  ) -> tuple[ColorGaussian, np.ndarray]:
+def _fit_gaussian(
+    x: np.ndarray, floor: float, *, iterations: int = 3
+) -> tuple[ColorGaussian, np.ndarray]:
     """A Gaussian fitted with outliers (squared distance above chi-square 99 %) trimmed;
     returns it and every point's squared distance."""
     keep = np.ones(len(x), dtype=bool)
@@ -312,9 +326,15 @@ def _fit_gaussian(x: np.ndarray, floor: float, *, iterations: int = 3
     return g, g.mahalanobis2(x)
 
 
-def fit_model(caps_rgb: list[np.ndarray], background_rgb: np.ndarray, space: str, *,
-              rng: np.random.Generator, bits: int = 5,
-              min_value: float = CANDIDATE_MIN_VALUE) -> ColorModel:
+def fit_model(
+    caps_rgb: list[np.ndarray],
+    background_rgb: np.ndarray,
+    space: str,
+    *,
+    rng: np.random.Generator,
+    bits: int = 5,
+    min_value: float = CANDIDATE_MIN_VALUE,
+) -> ColorModel:
     """A ``ColorModel`` in ``space`` from cap pixels (K arrays (N_k, 3) uint8 RGB, each
     non-empty) and background pixels ((M, 3) uint8 RGB)."""
     floor = _cov_floor(space)
@@ -332,19 +352,19 @@ def fit_model(caps_rgb: list[np.ndarray], background_rgb: np.ndarray, space: str
         xb = chromaticity(_quantised(bg, bits), space).astype(np.float32)
         criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-6)
         cv2.setRNGSeed(int(rng.integers(2**31)))
-        _, lab, _ = cv2.kmeans(xb, BACKGROUND_COMPONENTS, None, criteria, 2,
-                               cv2.KMEANS_PP_CENTERS)
+        _, lab, _ = cv2.kmeans(xb, BACKGROUND_COMPONENTS, None, criteria, 2, cv2.KMEANS_PP_CENTERS)
         xb64 = xb.astype(np.float64)
         for j in range(BACKGROUND_COMPONENTS):
             pts = xb64[lab.ravel() == j]
             if len(pts) >= 10:
-                background.append(ColorGaussian(pts.mean(axis=0),
-                                                np.cov(pts.T) + floor * np.eye(2)))
+                background.append(
+                    ColorGaussian(pts.mean(axis=0), np.cov(pts.T) + floor * np.eye(2))
+                )
     if not background:  # no background seen: a neutral grey that admits nothing coloured
-        background.append(ColorGaussian(chromaticity(np.full(3, 128.0), space),
-                                        floor * np.eye(2)))
-    return ColorModel(space, tuple(caps), np.array(thresholds), tuple(background),
-                      min_value=min_value)
+        background.append(ColorGaussian(chromaticity(np.full(3, 128.0), space), floor * np.eye(2)))
+    return ColorModel(
+        space, tuple(caps), np.array(thresholds), tuple(background), min_value=min_value
+    )
 
 
 def _label(lut: ColorLUT, rgb: np.ndarray) -> np.ndarray:
@@ -352,19 +372,21 @@ def _label(lut: ColorLUT, rgb: np.ndarray) -> np.ndarray:
     return lut.table[q[:, 2], q[:, 1], q[:, 0]]
 
 
-def score_lut(lut: ColorLUT, caps_rgb: list[np.ndarray], background_rgb: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
+def score_lut(
+    lut: ColorLUT, caps_rgb: list[np.ndarray], background_rgb: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Confusion (K, K) of held-out cap pixels and background false positives (K,)."""
     K = len(caps_rgb)
     confusion = np.zeros((K, K))
     for i, px in enumerate(caps_rgb):
         if len(px):
             lab = _label(lut, px)
-            confusion[i] = np.bincount(lab, minlength=K + 1)[1:K + 1] / len(px)
+            confusion[i] = np.bincount(lab, minlength=K + 1)[1 : K + 1] / len(px)
     bg_fp = np.zeros(K)
     if len(background_rgb):
-        bg_fp = (np.bincount(_label(lut, background_rgb), minlength=K + 1)[1:K + 1]
-                 / len(background_rgb))
+        bg_fp = np.bincount(_label(lut, background_rgb), minlength=K + 1)[1 : K + 1] / len(
+            background_rgb
+        )
     return confusion, bg_fp
 
 
@@ -373,8 +395,9 @@ def bhattacharyya(a: ColorGaussian, b: ColorGaussian) -> float:
     cov = 0.5 * (a.covariance + b.covariance)
     d = a.mean - b.mean
     term = 0.125 * float(d @ np.linalg.solve(cov, d))
-    return term + 0.5 * math.log(np.linalg.det(cov) / math.sqrt(
-        np.linalg.det(a.covariance) * np.linalg.det(b.covariance)))
+    return term + 0.5 * math.log(
+        np.linalg.det(cov) / math.sqrt(np.linalg.det(a.covariance) * np.linalg.det(b.covariance))
+    )
 
 
 def _pool(samples: list[FrameSamples]) -> tuple[list[np.ndarray], np.ndarray]:
@@ -383,13 +406,17 @@ def _pool(samples: list[FrameSamples]) -> tuple[list[np.ndarray], np.ndarray]:
     return caps, np.concatenate([s.background for s in samples])
 
 
-def _score_space(space: str, folds: list[list[FrameSamples]], rng: np.random.Generator,
-                 subsample: int) -> SpaceScore:
+def _score_space(
+    space: str, folds: list[list[FrameSamples]], rng: np.random.Generator, subsample: int
+) -> SpaceScore:
     K = len(folds[0][0].caps)
     confusions, fps, errors = [], [], []
     for f in range(len(folds)):
-        train_caps, train_bg = _pool([s for g, fold in enumerate(folds) if g != f
-                                      for s in fold] if len(folds) > 1 else folds[0])
+        train_caps, train_bg = _pool(
+            [s for g, fold in enumerate(folds) if g != f for s in fold]
+            if len(folds) > 1
+            else folds[0]
+        )
         test_caps, test_bg = _pool(folds[f])
         if any(len(c) == 0 for c in train_caps):
             continue
@@ -398,8 +425,9 @@ def _score_space(space: str, folds: list[list[FrameSamples]], rng: np.random.Gen
             test_bg = test_bg[rng.choice(len(test_bg), subsample, replace=False)]
         for gains in PERTURBATIONS:
             g = np.asarray(gains)
-            conf, fp = score_lut(lut, [apply_gains(c, g) for c in test_caps],
-                                 apply_gains(test_bg, g))
+            conf, fp = score_lut(
+                lut, [apply_gains(c, g) for c in test_caps], apply_gains(test_bg, g)
+            )
             confusions.append(conf)
             fps.append(fp)
             seen = np.array([len(c) > 0 for c in test_caps])
@@ -409,13 +437,20 @@ def _score_space(space: str, folds: list[list[FrameSamples]], rng: np.random.Gen
     if not errors:
         return SpaceScore(space, np.zeros(K), np.zeros((K, K)), np.zeros(K), math.inf)
     conf = np.mean(confusions, axis=0)
-    return SpaceScore(space, np.diag(conf).copy(), conf, np.mean(fps, axis=0),
-                      float(np.mean(errors)))
+    return SpaceScore(
+        space, np.diag(conf).copy(), conf, np.mean(fps, axis=0), float(np.mean(errors))
+    )
 
 
-def calibrate_colors(frames: Iterable[np.ndarray], camera: CameraModel, glove: GloveProfile,
-                     *, max_frames: int = 10, spaces: tuple[str, ...] = COLOR_SPACES,
-                     rng: np.random.Generator | None = None) -> ColorCalibration:
+def calibrate_colors(
+    frames: Iterable[np.ndarray],
+    camera: CameraModel,
+    glove: GloveProfile,
+    *,
+    max_frames: int = 10,
+    spaces: tuple[str, ...] = COLOR_SPACES,
+    rng: np.random.Generator | None = None,
+) -> ColorCalibration:
     """Learn the cap colours from frames of the gloved hand (module docstring).
 
     Parameters
@@ -437,8 +472,10 @@ def calibrate_colors(frames: Iterable[np.ndarray], camera: CameraModel, glove: G
         raise InputError(f"max_frames must be a whole number >= 1, got {max_frames!r}")
     bad = [s for s in spaces if s not in COLOR_SPACES]
     if bad or not spaces:
-        raise InputError(f"unknown colour space(s) {', '.join(bad) or '(none given)'}; "
-                         f"choose from {', '.join(COLOR_SPACES)}")
+        raise InputError(
+            f"unknown colour space(s) {', '.join(bad) or '(none given)'}; "
+            f"choose from {', '.join(COLOR_SPACES)}"
+        )
     rng = rng if rng is not None else np.random.default_rng(0)
     # tracking a partly covered marker keeps frames where a finger crosses it; each
     # partial pose is checked against the printed pattern, so unrelated images are safe
@@ -448,12 +485,20 @@ def calibrate_colors(frames: Iterable[np.ndarray], camera: CameraModel, glove: G
     seen_any = 0
     for index, frame in enumerate(frames):
         seen_any += 1
-        if (not isinstance(frame, np.ndarray) or frame.dtype != np.uint8
-                or frame.shape != (camera.height, camera.width, 3)):
-            got = (f"shape {frame.shape} {frame.dtype}" if isinstance(frame, np.ndarray)
-                   else type(frame).__name__)
-            raise InputError(f"frame {index}: expected a {camera.width}x{camera.height} BGR "
-                             f"image (the camera file's size), got {got}")
+        if (
+            not isinstance(frame, np.ndarray)
+            or frame.dtype != np.uint8
+            or frame.shape != (camera.height, camera.width, 3)
+        ):
+            got = (
+                f"shape {frame.shape} {frame.dtype}"
+                if isinstance(frame, np.ndarray)
+                else type(frame).__name__
+            )
+            raise InputError(
+                f"frame {index}: expected a {camera.width}x{camera.height} BGR "
+                f"image (the camera file's size), got {got}"
+            )
         pose = detector.detect(frame)
         if pose is None or hand_box(pose.T_camera_palm, glove, camera) is None:
             skipped.append(index)
@@ -466,27 +511,35 @@ def calibrate_colors(frames: Iterable[np.ndarray], camera: CameraModel, glove: G
         raise InputError("no frames to calibrate from")
     read = [g for *_, g in posed if g is not None]
     if posed and not read:
-        raise InputError(f"the marker's white paper could not be read in any of "
-                         f"{len(posed)} frame(s) with the marker (too dark, clipped or "
-                         "covered); light the hand evenly and keep the paper in view")
+        raise InputError(
+            f"the marker's white paper could not be read in any of "
+            f"{len(posed)} frame(s) with the marker (too dark, clipped or "
+            "covered); light the hand evenly and keep the paper in view"
+        )
     # where a finger covers the paper, the light is the other frames'
     fallback = np.median(read, axis=0) if read else np.ones(3)
-    samples = [s for index, frame, T, g in posed
-               if (s := frame_samples(frame, index, T, glove, camera,
-                                      fallback if g is None else g)) is not None]
+    samples = [
+        s
+        for index, frame, T, g in posed
+        if (s := frame_samples(frame, index, T, glove, camera, fallback if g is None else g))
+        is not None
+    ]
     if not samples:
-        raise InputError(f"the palm marker ({glove.marker.dictionary} id "
-                         f"{glove.marker.marker_id}) was not found in any of {seen_any} "
-                         "frame(s); film the open hand, palm and marker toward the camera")
+        raise InputError(
+            f"the palm marker ({glove.marker.dictionary} id "
+            f"{glove.marker.marker_id}) was not found in any of {seen_any} "
+            "frame(s); film the open hand, palm and marker toward the camera"
+        )
     counts = np.array([sum(len(s.caps[k]) for s in samples) for k in range(len(DIGITS))])
     missing = [DIGITS[k] for k in np.flatnonzero(counts == 0)]
     if missing:
-        raise InputError(f"the {', '.join(missing)} cap(s) were not found in any of "
-                         f"{len(samples)} frame(s) with the marker; show the open hand with "
-                         "every cap in view, or check the [caps] colours of the profile")
+        raise InputError(
+            f"the {', '.join(missing)} cap(s) were not found in any of "
+            f"{len(samples)} frame(s) with the marker; show the open hand with "
+            "every cap in view, or check the [caps] colours of the profile"
+        )
     folds = [samples[0::2], samples[1::2]] if len(samples) >= 2 else [samples]
-    scores = sorted((_score_space(sp, folds, rng, 20000) for sp in spaces),
-                    key=lambda sc: sc.error)
+    scores = sorted((_score_space(sp, folds, rng, 20000) for sp in spaces), key=lambda sc: sc.error)
     caps_rgb, bg_rgb = _pool(samples)
     model = fit_model(caps_rgb, bg_rgb, scores[0].space, rng=rng)
     lut = lut_from_model(model)
@@ -497,10 +550,16 @@ def calibrate_colors(frames: Iterable[np.ndarray], camera: CameraModel, glove: G
             if i != j:
                 bd[i, j] = bhattacharyya(model.caps[i], model.caps[j])
     return ColorCalibration(
-        model=model, lut=lut, scores=tuple(scores), pixel_counts=counts, bhattacharyya=bd,
-        frames_used=tuple(s.index for s in samples), frames_skipped=tuple(skipped),
+        model=model,
+        lut=lut,
+        scores=tuple(scores),
+        pixel_counts=counts,
+        bhattacharyya=bd,
+        frames_used=tuple(s.index for s in samples),
+        frames_skipped=tuple(skipped),
         gains_rgb=np.median([s.gains_rgb for s in samples], axis=0),
-        warnings=tuple(_warnings(scores[0], bd, counts)))
+        warnings=tuple(_warnings(scores[0], bd, counts)),
+    )
 
 
 def _warnings(chosen: SpaceScore, bd: np.ndarray, counts: np.ndarray) -> list[str]:
@@ -510,19 +569,25 @@ def _warnings(chosen: SpaceScore, bd: np.ndarray, counts: np.ndarray) -> list[st
         for j in range(i + 1, K):
             conf = max(chosen.confusion[i, j], chosen.confusion[j, i])
             if bd[i, j] < ALIKE_BHATTACHARYYA or conf > ALIKE_CONFUSION:
-                out.append(f"the {DIGITS[i]} and {DIGITS[j]} caps are too alike in colour "
-                           f"(Bhattacharyya distance {bd[i, j]:.2f}, {100 * conf:.1f} % of "
-                           f"pixels confused); the tracker may swap them: use caps of more "
-                           f"different colours")
+                out.append(
+                    f"the {DIGITS[i]} and {DIGITS[j]} caps are too alike in colour "
+                    f"(Bhattacharyya distance {bd[i, j]:.2f}, {100 * conf:.1f} % of "
+                    f"pixels confused); the tracker may swap them: use caps of more "
+                    f"different colours"
+                )
     for k in range(K):
         if chosen.background_fp[k] > MAX_BACKGROUND_FP:
-            out.append(f"{100 * chosen.background_fp[k]:.2f} % of the background around the "
-                       f"hand looks like the {DIGITS[k]} cap; remove objects of that colour "
-                       "from view or use a cap of another colour")
+            out.append(
+                f"{100 * chosen.background_fp[k]:.2f} % of the background around the "
+                f"hand looks like the {DIGITS[k]} cap; remove objects of that colour "
+                "from view or use a cap of another colour"
+            )
         if chosen.recall[k] < 0.5:
-            out.append(f"only {100 * chosen.recall[k]:.0f} % of the {DIGITS[k]} cap's "
-                       f"pixels were recognised on held-out frames ({counts[k]} pixels "
-                       "learned); calibrate with more frames or more even light")
+            out.append(
+                f"only {100 * chosen.recall[k]:.0f} % of the {DIGITS[k]} cap's "
+                f"pixels were recognised on held-out frames ({counts[k]} pixels "
+                "learned); calibrate with more frames or more even light"
+            )
     return out
 
 

@@ -51,9 +51,18 @@ from imageglove.io.sources import Frame
 from imageglove.pipeline import Tracker, hand_box, hand_workspace_palm
 
 #: Names of a digit's fitted parameters, in the order of ``DigitFit.values``.
-PARAMETER_NAMES: tuple[str, ...] = ("base_x_mm", "base_y_mm", "base_z_mm", "l1_mm", "l2_mm",
-                                    "l3_mm", "coupling_a", "coupling_b", "coupling_c",
-                                    "coupling_delta")
+PARAMETER_NAMES: tuple[str, ...] = (
+    "base_x_mm",
+    "base_y_mm",
+    "base_z_mm",
+    "l1_mm",
+    "l2_mm",
+    "l3_mm",
+    "coupling_a",
+    "coupling_b",
+    "coupling_c",
+    "coupling_delta",
+)
 _N_GLOBAL = len(PARAMETER_NAMES)
 
 
@@ -127,21 +136,32 @@ class CalibrationOptions:
 
     def __post_init__(self) -> None:
         if self.min_frames < 5 or self.min_hold_frames < 2 or self.min_holds < 1:
-            raise InputError("min_frames must be at least 5, min_hold_frames at least 2 and "
-                             "min_holds at least 1")
+            raise InputError(
+                "min_frames must be at least 5, min_hold_frames at least 2 and min_holds at least 1"
+            )
         if self.max_frames < self.min_frames:
-            raise InputError(f"max_frames ({self.max_frames}) must be at least min_frames "
-                             f"({self.min_frames})")
+            raise InputError(
+                f"max_frames ({self.max_frames}) must be at least min_frames ({self.min_frames})"
+            )
         if self.folds < 2:
             raise InputError(f"folds must be at least 2, got {self.folds}")
         models = tuple(FittedParameters(m) for m in self.models)
         if not models:
-            raise InputError("models must name at least one of "
-                             + ", ".join(m.value for m in FittedParameters))
+            raise InputError(
+                "models must name at least one of " + ", ".join(m.value for m in FittedParameters)
+            )
         object.__setattr__(self, "models", models)
-        for key in ("hold_tolerance_px", "min_hold_s", "step_scale_deg",
-                    "prior_base_mm", "prior_length_mm", "prior_split_mm", "prior_coupling",
-                    "outlier_px", "max_rms_px"):
+        for key in (
+            "hold_tolerance_px",
+            "min_hold_s",
+            "step_scale_deg",
+            "prior_base_mm",
+            "prior_length_mm",
+            "prior_split_mm",
+            "prior_coupling",
+            "outlier_px",
+            "max_rms_px",
+        ):
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{key} must be a positive number, got {v!r}")
@@ -166,10 +186,11 @@ class HandObservations:
 
     def __post_init__(self) -> None:
         f = np.asarray(self.timestamps_s, np.float64).shape[0]
-        if (np.shape(self.T_camera_palm) != (f, 4, 4)
-                or np.shape(self.tips_px) != (f, 5, 2)):
-            raise InputError("HandObservations: expected timestamps (F,), T_camera_palm "
-                             "(F, 4, 4) and tips_px (F, 5, 2)")
+        if np.shape(self.T_camera_palm) != (f, 4, 4) or np.shape(self.tips_px) != (f, 5, 2):
+            raise InputError(
+                "HandObservations: expected timestamps (F,), T_camera_palm "
+                "(F, 4, 4) and tips_px (F, 5, 2)"
+            )
 
     @property
     def seen(self) -> np.ndarray:
@@ -177,8 +198,9 @@ class HandObservations:
         return np.all(np.isfinite(self.tips_px), axis=-1)
 
 
-def observe(frames: Iterable[Frame], camera: CameraModel, glove: GloveProfile, *,
-            where: str = "recording") -> HandObservations:
+def observe(
+    frames: Iterable[Frame], camera: CameraModel, glove: GloveProfile, *, where: str = "recording"
+) -> HandObservations:
     """Measure the palm pose and the cap centroids in every frame.
 
     The marker detector is the tracker's (it tracks a partly covered marker); caps are
@@ -200,9 +222,11 @@ def observe(frames: Iterable[Frame], camera: CameraModel, glove: GloveProfile, *
         n += 1
         image = frame.image_bgr
         if image.shape != (camera.height, camera.width, 3) or image.dtype != np.uint8:
-            raise InputError(f"{where} frame {frame.index}: shape {image.shape} does not "
-                             f"match the camera ({camera.height}, {camera.width}, 3); use "
-                             f"the camera file calibrated at this resolution")
+            raise InputError(
+                f"{where} frame {frame.index}: shape {image.shape} does not "
+                f"match the camera ({camera.height}, {camera.width}, 3); use "
+                f"the camera file calibrated at this resolution"
+            )
         pose = markers.detect(image)
         if pose is None:
             continue
@@ -213,8 +237,13 @@ def observe(frames: Iterable[Frame], camera: CameraModel, glove: GloveProfile, *
         tips.append(np.where(obs.seen[:, None], obs.pixels, np.nan))
     if n == 0:
         raise InputError(f"{where}: no frames")
-    return HandObservations(np.array(ts), np.array(poses).reshape(-1, 4, 4),
-                            np.array(tips).reshape(-1, 5, 2), n, len(ts))
+    return HandObservations(
+        np.array(ts),
+        np.array(poses).reshape(-1, 4, 4),
+        np.array(tips).reshape(-1, 5, 2),
+        n,
+        len(ts),
+    )
 
 
 # --------------------------------------------------------------------------- results
@@ -323,13 +352,21 @@ class HandCalibration:
                     "base_mm": [round(float(v), 2) for v in d.base_mm],
                     "base_std_mm": [round(float(v), 2) for v in d.std[0:3]],
                     "start_base_mm": [round(float(v), 2) for v in d.start[0:3]],
-                    "coupling": dict(zip(("a", "b", "c", "delta"),
-                                         (round(float(v), 4) for v in d.values[6:]),
-                                         strict=True)),
-                    "determined": dict(zip(PARAMETER_NAMES,
-                                           (round(float(v), 3) for v in d.determined),
-                                           strict=True)),
-                } for d in self.digits},
+                    "coupling": dict(
+                        zip(
+                            ("a", "b", "c", "delta"),
+                            (round(float(v), 4) for v in d.values[6:]),
+                            strict=True,
+                        )
+                    ),
+                    "determined": dict(
+                        zip(
+                            PARAMETER_NAMES, (round(float(v), 3) for v in d.determined), strict=True
+                        )
+                    ),
+                }
+                for d in self.digits
+            },
         }
 
 
@@ -340,22 +377,37 @@ def _digit_values(digit: DigitModel) -> np.ndarray:
     """(10,) a digit's parameters in the fit's units."""
     m = float(digit.limits_rad[2, 1])
     c = digit.coupling
-    return np.r_[digit.T_palm_base[:3, 3], digit.lengths_mm,
-                 c.alpha * m**3, c.beta * m**2, c.gamma * m, c.delta]
+    return np.r_[
+        digit.T_palm_base[:3, 3],
+        digit.lengths_mm,
+        c.alpha * m**3,
+        c.beta * m**2,
+        c.gamma * m,
+        c.delta,
+    ]
 
 
 def _coupling_of(values: np.ndarray, digit: DigitModel) -> Coupling:
     m = float(digit.limits_rad[2, 1])
-    return Coupling(alpha=float(values[6] / m**3), beta=float(values[7] / m**2),
-                    gamma=float(values[8] / m), delta=float(values[9]))
+    return Coupling(
+        alpha=float(values[6] / m**3),
+        beta=float(values[7] / m**2),
+        gamma=float(values[8] / m),
+        delta=float(values[9]),
+    )
 
 
 def _with_values(digit: DigitModel, values: np.ndarray, scale: float) -> DigitModel:
     T = digit.T_palm_base.copy()
     T[:3, 3] = values[0:3]
-    return replace(digit, T_palm_base=T, lengths_mm=np.maximum(values[3:6], 1e-3),
-                   coupling=_coupling_of(values, digit), radius_mm=digit.radius_mm * scale,
-                   cap_radius_mm=digit.cap_radius_mm * scale)
+    return replace(
+        digit,
+        T_palm_base=T,
+        lengths_mm=np.maximum(values[3:6], 1e-3),
+        coupling=_coupling_of(values, digit),
+        radius_mm=digit.radius_mm * scale,
+        cap_radius_mm=digit.cap_radius_mm * scale,
+    )
 
 
 def scaled_glove(glove: GloveProfile, scale: float) -> GloveProfile:
@@ -368,10 +420,13 @@ def scaled_glove(glove: GloveProfile, scale: float) -> GloveProfile:
         v = _digit_values(d)
         v[0:6] *= s
         digits.append(_with_values(d, v, s))
-    return replace(glove, hand=HandModel(glove.handedness, tuple(digits)),
-                   hand_length_mm=glove.hand_length_mm * s,
-                   palm_size_mm=(glove.palm_size_mm[0] * s, glove.palm_size_mm[1] * s),
-                   wrist_palm_mm=glove.wrist_palm_mm * s)
+    return replace(
+        glove,
+        hand=HandModel(glove.handedness, tuple(digits)),
+        hand_length_mm=glove.hand_length_mm * s,
+        palm_size_mm=(glove.palm_size_mm[0] * s, glove.palm_size_mm[1] * s),
+        wrist_palm_mm=glove.wrist_palm_mm * s,
+    )
 
 
 def mirrored_glove(glove: GloveProfile) -> GloveProfile:
@@ -386,8 +441,11 @@ def mirrored_glove(glove: GloveProfile) -> GloveProfile:
         T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
         T[:3, 3] = M @ d.T_palm_base[:3, 3]
         digits.append(replace(d, T_palm_base=T, abduction_sign=-d.abduction_sign))
-    return replace(glove, hand=HandModel(other, tuple(digits)),  # type: ignore[arg-type]
-                   wrist_palm_mm=M @ glove.wrist_palm_mm)
+    return replace(
+        glove,
+        hand=HandModel(other, tuple(digits)),  # type: ignore[arg-type]
+        wrist_palm_mm=M @ glove.wrist_palm_mm,
+    )
 
 
 @dataclass(frozen=True)
@@ -434,8 +492,8 @@ def _tips_palm(g: np.ndarray, ang: np.ndarray, p: _Problem) -> np.ndarray:
 
 def _split(p: _Problem, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     g = p.prior.copy()
-    g[p.free] = x[:p.n_global]
-    return g, x[p.n_global:].reshape(-1, 2)
+    g[p.free] = x[: p.n_global]
+    return g, x[p.n_global :].reshape(-1, 2)
 
 
 def _predict_px(p: _Problem, x: np.ndarray) -> np.ndarray:
@@ -446,8 +504,9 @@ def _predict_px(p: _Problem, x: np.ndarray) -> np.ndarray:
     if p.camera.has_distortion:
         return p.camera.project(cam)
     z = np.maximum(cam[:, 2], 1.0)
-    return np.column_stack([p.camera.fx * cam[:, 0] / z + p.camera.cx,
-                            p.camera.fy * cam[:, 1] / z + p.camera.cy])
+    return np.column_stack(
+        [p.camera.fx * cam[:, 0] / z + p.camera.cx, p.camera.fy * cam[:, 1] / z + p.camera.cy]
+    )
 
 
 def _prior_residuals(g: np.ndarray, p: _Problem) -> np.ndarray:
@@ -488,7 +547,7 @@ def _jacobian(x: np.ndarray, p: _Problem) -> np.ndarray:
         cols = p.n_global + 2 * np.arange(p.n_holds) + k
         step = np.zeros(n)
         step[cols] = h[cols]
-        df = (_residuals(x + step, p) - f0)[:2 * m].reshape(m, 2)
+        df = (_residuals(x + step, p) - f0)[: 2 * m].reshape(m, 2)
         rows = np.arange(m)
         col = cols[p.hold]
         J[2 * rows, col] = df[:, 0] / h[col]
@@ -507,16 +566,33 @@ def _bounds(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
 def _solve(p: _Problem, g0: np.ndarray, angles0: np.ndarray) -> Any:
     lo, hi = _bounds(p)
     x0 = np.clip(np.r_[g0[p.free], angles0.reshape(-1)], lo, hi)
-    return least_squares(_residuals, x0, args=(p,), bounds=(lo, hi), method="trf",
-                         jac=_jacobian, tr_solver="exact", x_scale="jac", xtol=1e-8,
-                         ftol=1e-8, gtol=1e-8, max_nfev=200)
+    return least_squares(
+        _residuals,
+        x0,
+        args=(p,),
+        bounds=(lo, hi),
+        method="trf",
+        jac=_jacobian,
+        tr_solver="exact",
+        x_scale="jac",
+        xtol=1e-8,
+        ftol=1e-8,
+        gtol=1e-8,
+        max_nfev=200,
+    )
 
 
 def _subset(p: _Problem, rows: np.ndarray) -> _Problem:
     """The observations ``rows`` (bool (M,)), their holds renumbered."""
     kept, hold = np.unique(p.hold[rows], return_inverse=True)
-    return replace(p, R_camera_palm=p.R_camera_palm[rows], t_camera_palm=p.t_camera_palm[rows],
-                   px=p.px[rows], hold=hold, n_holds=len(kept))
+    return replace(
+        p,
+        R_camera_palm=p.R_camera_palm[rows],
+        t_camera_palm=p.t_camera_palm[rows],
+        px=p.px[rows],
+        hold=hold,
+        n_holds=len(kept),
+    )
 
 
 @dataclass(frozen=True)
@@ -538,8 +614,10 @@ def _fit_digit(p: _Problem, angles0: np.ndarray, options: CalibrationOptions) ->
     rms = float(np.sqrt(np.mean(err**2)))
     bad = err > max(options.outlier_px, 4.0 * rms)
     # a hold that caught part of a move: its caps are consistently off
-    hold_rms = np.sqrt(np.bincount(p.hold, err**2, p.n_holds)
-                       / np.maximum(np.bincount(p.hold, minlength=p.n_holds), 1))
+    hold_rms = np.sqrt(
+        np.bincount(p.hold, err**2, p.n_holds)
+        / np.maximum(np.bincount(p.hold, minlength=p.n_holds), 1)
+    )
     bad |= (hold_rms > max(1.0, 4.0 * float(np.median(hold_rms))))[p.hold]
     outliers = int(bad.sum())
     if bad.any() and (~bad).sum() >= 2:
@@ -572,8 +650,9 @@ def _held_out_rms(p: _Problem, angles0: np.ndarray, options: CalibrationOptions)
     return math.sqrt(sq / max(count, 1))
 
 
-def _initial_angles(glove: GloveProfile, obs: HandObservations, camera: CameraModel
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def _initial_angles(
+    glove: GloveProfile, obs: HandObservations, camera: CameraModel
+) -> tuple[np.ndarray, np.ndarray]:
     """Per frame and digit (abduction, θ2) from the tracker's closed-form estimator, and
     the ray-to-model gaps (mm), for a fixed profile; unseen caps carry the last angles."""
     F = len(obs.timestamps_s)
@@ -598,8 +677,9 @@ def _cauchy(x: np.ndarray) -> np.ndarray:
     return np.log1p(x * x)
 
 
-def _size_cost(glove: GloveProfile, obs: HandObservations, camera: CameraModel,
-               options: CalibrationOptions) -> float:
+def _size_cost(
+    glove: GloveProfile, obs: HandObservations, camera: CameraModel, options: CalibrationOptions
+) -> float:
     """How badly a fixed profile explains the recording: the per-frame estimator's miss
     distances (as pixels) and a robust (Cauchy) cost of its angles' frame-to-frame
     changes, which a wrong size makes follow the palm's rocking."""
@@ -610,9 +690,14 @@ def _size_cost(glove: GloveProfile, obs: HandObservations, camera: CameraModel,
     return float(np.sum(miss_px**2) + np.sum(step))
 
 
-def fit_scale(glove: GloveProfile, obs: HandObservations, camera: CameraModel, *,
-              options: CalibrationOptions | None = None,
-              scales: np.ndarray | None = None) -> tuple[float, float]:
+def fit_scale(
+    glove: GloveProfile,
+    obs: HandObservations,
+    camera: CameraModel,
+    *,
+    options: CalibrationOptions | None = None,
+    scales: np.ndarray | None = None,
+) -> tuple[float, float]:
     """The hand's size relative to ``glove`` (a 1-D search on ``scaled_glove``), and the
     cost at it. ``scales``: the grid searched (default 0.7–1.4 in 5 % steps), refined by
     a parabola through the best three."""
@@ -622,17 +707,25 @@ def fit_scale(glove: GloveProfile, obs: HandObservations, camera: CameraModel, *
     k = int(np.argmin(costs))
     best, cost = float(grid[k]), float(costs[k])
     if 0 < k < len(grid) - 1:
-        c0, c1, c2 = costs[k - 1:k + 2]
+        c0, c1, c2 = costs[k - 1 : k + 2]
         den = c0 - 2 * c1 + c2
         if den > 0:
             best = float(grid[k] + 0.5 * (c0 - c2) / den * (grid[k + 1] - grid[k]))
     return best, cost
 
 
-def find_holds(C_palm: np.ndarray, e_palm: np.ndarray, depth_mm: np.ndarray,
-               timestamps_s: np.ndarray, seen: np.ndarray, *, focal_px: float,
-               tolerance_px: float, min_duration_s: float, min_frames: int
-               ) -> list[tuple[int, np.ndarray, np.ndarray]]:
+def find_holds(
+    C_palm: np.ndarray,
+    e_palm: np.ndarray,
+    depth_mm: np.ndarray,
+    timestamps_s: np.ndarray,
+    seen: np.ndarray,
+    *,
+    focal_px: float,
+    tolerance_px: float,
+    min_duration_s: float,
+    min_frames: int,
+) -> list[tuple[int, np.ndarray, np.ndarray]]:
     """Stretches where a digit holds still: ``(digit, frame indices, p_palm)`` for every
     run of consecutive frames with the cap seen, lasting at least ``min_duration_s`` and
     ``min_frames``, whose rays (``C_palm``, ``e_palm`` (F, 5, 3), palm frame) all pass
@@ -680,8 +773,9 @@ def _hold_angles(digit: DigitModel, C: np.ndarray, e: np.ndarray) -> np.ndarray:
     """(2,) [abduction, θ2] of the digit's coupled-tip surface point nearest (in the
     least-squares sense) to a hold's rays ``C``, ``e`` (n, 3) in the palm frame."""
     lim = digit.limits_rad
-    abd, t2 = np.meshgrid(np.linspace(lim[0, 0], lim[0, 1], 25),
-                          np.linspace(lim[2, 0], lim[2, 1], 51), indexing="ij")
+    abd, t2 = np.meshgrid(
+        np.linspace(lim[0, 0], lim[0, 1], 25), np.linspace(lim[2, 0], lim[2, 1], 51), indexing="ij"
+    )
     angles = digit.clamp(digit.coupled_angles(t2.reshape(-1), abd.reshape(-1)))
     p = digit.tip_palm(angles)  # (G, 3)
     v = p[:, None, :] - C[None]  # (G, n, 3)
@@ -695,8 +789,13 @@ def _hold_angles(digit: DigitModel, C: np.ndarray, e: np.ndarray) -> np.ndarray:
 _MODEL_ORDER = (FittedParameters.SIZE, FittedParameters.GEOMETRY, FittedParameters.COUPLINGS)
 
 
-def calibrate_hand(obs: HandObservations, camera: CameraModel, glove: GloveProfile, *,
-                   options: CalibrationOptions | None = None) -> HandCalibration:
+def calibrate_hand(
+    obs: HandObservations,
+    camera: CameraModel,
+    glove: GloveProfile,
+    *,
+    options: CalibrationOptions | None = None,
+) -> HandCalibration:
     """Fit the profile's digit bases, link lengths and (where the recording determines
     them) couplings to a recording.
 
@@ -714,43 +813,70 @@ def calibrate_hand(obs: HandObservations, camera: CameraModel, glove: GloveProfi
     """
     options = options or CalibrationOptions()
     if obs.marker_frames == 0:
-        raise InputError(f"the palm marker ({glove.marker.dictionary} id "
-                         f"{glove.marker.marker_id}) is in none of the {obs.frames_read} "
-                         f"frames; check the profile's [marker] and that the palm faces the "
-                         f"camera")
+        raise InputError(
+            f"the palm marker ({glove.marker.dictionary} id "
+            f"{glove.marker.marker_id}) is in none of the {obs.frames_read} "
+            f"frames; check the profile's [marker] and that the palm faces the "
+            f"camera"
+        )
     usable = np.count_nonzero(obs.seen.sum(axis=1) >= 3)
     if usable < options.min_frames:
-        raise InputError(f"only {usable} of {obs.frames_read} frames show the marker and at "
-                         f"least three caps; record the calibration motion for longer "
-                         f"(docs/calibration-hand.md), at least {options.min_frames} frames")
+        raise InputError(
+            f"only {usable} of {obs.frames_read} frames show the marker and at "
+            f"least three caps; record the calibration motion for longer "
+            f"(docs/calibration-hand.md), at least {options.min_frames} frames"
+        )
     keep = np.flatnonzero(obs.seen.sum(axis=1) >= 1)
     if keep.size > options.max_frames:
         keep = keep[np.round(np.linspace(0, keep.size - 1, options.max_frames)).astype(int)]
-    obs = HandObservations(obs.timestamps_s[keep], obs.T_camera_palm[keep], obs.tips_px[keep],
-                           obs.frames_read, obs.marker_frames)
+    obs = HandObservations(
+        obs.timestamps_s[keep],
+        obs.T_camera_palm[keep],
+        obs.tips_px[keep],
+        obs.frames_read,
+        obs.marker_frames,
+    )
     scale, cost = fit_scale(glove, obs, camera, options=options)
-    _, cost_other = fit_scale(mirrored_glove(glove), obs, camera, options=options,
-                              scales=np.arange(0.7, 1.4001, 0.1))
+    _, cost_other = fit_scale(
+        mirrored_glove(glove), obs, camera, options=options, scales=np.arange(0.7, 1.4001, 0.1)
+    )
     if cost_other < 0.5 * cost:
         other = "left" if glove.handedness == "right" else "right"
-        raise InputError(f"the recording shows a {other} hand but the profile is for a "
-                         f"{glove.handedness} hand; start from a {other}-hand profile "
-                         f"('imageglove glove init --hand {other}')")
+        raise InputError(
+            f"the recording shows a {other} hand but the profile is for a "
+            f"{glove.handedness} hand; start from a {other}-hand profile "
+            f"('imageglove glove init --hand {other}')"
+        )
     start = scaled_glove(glove, scale)
-    prior_std = np.r_[np.full(3, options.prior_base_mm), options.prior_length_mm,
-                      options.prior_split_mm, options.prior_split_mm,
-                      np.full(4, options.prior_coupling)]
+    prior_std = np.r_[
+        np.full(3, options.prior_base_mm),
+        options.prior_length_mm,
+        options.prior_split_mm,
+        options.prior_split_mm,
+        np.full(4, options.prior_coupling),
+    ]
     models = [m for m in _MODEL_ORDER if m in options.models]
     F = len(obs.timestamps_s)
     rays = camera.pixel_to_ray(np.nan_to_num(obs.tips_px.reshape(-1, 2))).reshape(F, 5, 3)
     R = obs.T_camera_palm[:, None, :3, :3]
     e_palm = np.einsum("fdji,fdj->fdi", R, rays)
     C_palm = np.broadcast_to(
-        -np.einsum("fji,fj->fi", obs.T_camera_palm[:, :3, :3], obs.T_camera_palm[:, :3, 3])
-        [:, None], (F, 5, 3))
-    holds = find_holds(C_palm, e_palm, obs.T_camera_palm[:, 2, 3], obs.timestamps_s, obs.seen,
-                       focal_px=camera.fx, tolerance_px=options.hold_tolerance_px,
-                       min_duration_s=options.min_hold_s, min_frames=options.min_hold_frames)
+        -np.einsum("fji,fj->fi", obs.T_camera_palm[:, :3, :3], obs.T_camera_palm[:, :3, 3])[
+            :, None
+        ],
+        (F, 5, 3),
+    )
+    holds = find_holds(
+        C_palm,
+        e_palm,
+        obs.T_camera_palm[:, 2, 3],
+        obs.timestamps_s,
+        obs.seen,
+        focal_px=camera.fx,
+        tolerance_px=options.hold_tolerance_px,
+        min_duration_s=options.min_hold_s,
+        min_frames=options.min_hold_frames,
+    )
     evaluations = 0
     fits: list[_DigitChoice | None] = []
     for d, digit in enumerate(start.hand.digits):
@@ -764,29 +890,46 @@ def calibrate_hand(obs: HandObservations, camera: CameraModel, glove: GloveProfi
         evaluations += choice.solution.evaluations
         fits.append(choice)
     per_digit = np.bincount([d for d, _, _ in holds], minlength=5)
-    notes = [f"{DIGITS[d]}: held still in {int(per_digit[d])} stretches, fewer than "
-             f"{options.min_holds}; kept at the size-fitted start profile"
-             for d in range(5) if fits[d] is None]
+    notes = [
+        f"{DIGITS[d]}: held still in {int(per_digit[d])} stretches, fewer than "
+        f"{options.min_holds}; kept at the size-fitted start profile"
+        for d in range(5)
+        if fits[d] is None
+    ]
     if all(c is None for c in fits):
-        raise InputError(f"no digit was held still long enough to measure it ({len(holds)} "
-                         f"held stretches in {len(obs.timestamps_s)} frames); hold each shape "
-                         f"of the calibration motion for a moment while rocking the palm "
-                         f"(docs/calibration-hand.md)")
-    return _finish(fits, glove, start, scale, notes, evaluations, len(obs.timestamps_s),
-                   options)
+        raise InputError(
+            f"no digit was held still long enough to measure it ({len(holds)} "
+            f"held stretches in {len(obs.timestamps_s)} frames); hold each shape "
+            f"of the calibration motion for a moment while rocking the palm "
+            f"(docs/calibration-hand.md)"
+        )
+    return _finish(fits, glove, start, scale, notes, evaluations, len(obs.timestamps_s), options)
 
 
-def _digit_problem(camera: CameraModel, obs: HandObservations, d: int, digit: DigitModel,
-                   holds: list[np.ndarray], prior_std: np.ndarray) -> _Problem:
+def _digit_problem(
+    camera: CameraModel,
+    obs: HandObservations,
+    d: int,
+    digit: DigitModel,
+    holds: list[np.ndarray],
+    prior_std: np.ndarray,
+) -> _Problem:
     frame_of = np.concatenate(holds)
     return _Problem(
-        camera=camera, R_camera_palm=obs.T_camera_palm[frame_of, :3, :3],
-        t_camera_palm=obs.T_camera_palm[frame_of, :3, 3], px=obs.tips_px[frame_of, d],
+        camera=camera,
+        R_camera_palm=obs.T_camera_palm[frame_of, :3, :3],
+        t_camera_palm=obs.T_camera_palm[frame_of, :3, 3],
+        px=obs.tips_px[frame_of, d],
         hold=np.concatenate([np.full(len(f), h) for h, f in enumerate(holds)]),
-        n_holds=len(holds), R_palm_base=digit.T_palm_base[:3, :3],
-        theta2_max=float(digit.limits_rad[2, 1]), limits=digit.limits_rad,
-        sign=float(digit.abduction_sign), prior=_digit_values(digit), prior_std=prior_std,
-        free=np.zeros(10, bool))
+        n_holds=len(holds),
+        R_palm_base=digit.T_palm_base[:3, :3],
+        theta2_max=float(digit.limits_rad[2, 1]),
+        limits=digit.limits_rad,
+        sign=float(digit.abduction_sign),
+        prior=_digit_values(digit),
+        prior_std=prior_std,
+        free=np.zeros(10, bool),
+    )
 
 
 @dataclass(frozen=True)
@@ -796,8 +939,9 @@ class _DigitChoice:
     solution: _DigitSolution
 
 
-def _choose(p: _Problem, angles0: np.ndarray, models: list[FittedParameters],
-            options: CalibrationOptions) -> _DigitChoice:
+def _choose(
+    p: _Problem, angles0: np.ndarray, models: list[FittedParameters], options: CalibrationOptions
+) -> _DigitChoice:
     """The simplest of ``models`` that predicts held-out holds as well as the richer ones
     (the fit's own evidence), fitted on every hold."""
     cv: dict[str, float] = {}
@@ -812,32 +956,52 @@ def _choose(p: _Problem, angles0: np.ndarray, models: list[FittedParameters],
     return _DigitChoice(best, cv, solution)
 
 
-def _finish(fits: list[_DigitChoice | None], glove: GloveProfile, start: GloveProfile,
-            scale: float, notes: list[str], evaluations: int, n_frames: int,
-            options: CalibrationOptions) -> HandCalibration:
+def _finish(
+    fits: list[_DigitChoice | None],
+    glove: GloveProfile,
+    start: GloveProfile,
+    scale: float,
+    notes: list[str],
+    evaluations: int,
+    n_frames: int,
+    options: CalibrationOptions,
+) -> HandCalibration:
     digits, out, sq, count, conditions, n_holds = [], [], 0.0, 0, [0.0], 0
     converged = True
     for d, digit in enumerate(start.hand.digits):
         c = fits[d]
         if c is None:
             digits.append(digit)
-            out.append(DigitFit(
-                name=digit.name, values=_digit_values(digit), std=np.full(_N_GLOBAL, np.nan),
-                determined=np.zeros(_N_GLOBAL), start=_digit_values(glove.hand.digits[d]),
-                rms_px=math.nan, observations=0, outliers=0, model=FittedParameters.SIZE))
+            out.append(
+                DigitFit(
+                    name=digit.name,
+                    values=_digit_values(digit),
+                    std=np.full(_N_GLOBAL, np.nan),
+                    determined=np.zeros(_N_GLOBAL),
+                    start=_digit_values(glove.hand.digits[d]),
+                    rms_px=math.nan,
+                    observations=0,
+                    outliers=0,
+                    model=FittedParameters.SIZE,
+                )
+            )
             continue
         s = c.solution
         p, result = s.problem, s.result
         if not (result.status > 0 and np.all(np.isfinite(result.x))):
-            raise InputError(f"the hand fit did not converge for the {digit.name} "
-                             f"({result.message}); record the calibration motion again "
-                             f"(docs/calibration-hand.md)")
+            raise InputError(
+                f"the hand fit did not converge for the {digit.name} "
+                f"({result.message}); record the calibration motion again "
+                f"(docs/calibration-hand.md)"
+            )
         rms = float(np.sqrt(np.mean(s.err_px**2)))
         if rms > options.max_rms_px:
-            raise InputError(f"the fitted {digit.name} explains its cap only to {rms:.1f} px "
-                             f"RMS (at most {options.max_rms_px:g} px expected): is the "
-                             f"profile this glove's, the camera file this camera's, and were "
-                             f"the caps seen as the right colours?")
+            raise InputError(
+                f"the fitted {digit.name} explains its cap only to {rms:.1f} px "
+                f"RMS (at most {options.max_rms_px:g} px expected): is the "
+                f"profile this glove's, the camera file this camera's, and were "
+                f"the caps seen as the right colours?"
+            )
         sq += float(np.sum(s.err_px**2))
         count += s.err_px.size
         n_holds += p.n_holds
@@ -849,7 +1013,7 @@ def _finish(fits: list[_DigitChoice | None], glove: GloveProfile, start: GlovePr
             # scaled by the residual noise; ``determined`` compares it with the prior's
             J = np.asarray(result.jac)
             cov = np.linalg.pinv(J.T @ J)[:n, :n]
-            Jp = J[2 * len(p.hold):, :n]
+            Jp = J[2 * len(p.hold) :, :n]
             prior_var = np.diag(np.linalg.pinv(Jp.T @ Jp))
             det[p.free] = np.clip(1.0 - np.diag(cov) / prior_var, 0.0, 1.0)
             noise = max(rms, 0.05)
@@ -864,19 +1028,46 @@ def _finish(fits: list[_DigitChoice | None], glove: GloveProfile, start: GlovePr
             conditions.append(float(ev.max() / max(ev.min(), 1e-300)))
             weak = [PARAMETER_NAMES[j] for j in np.flatnonzero(p.free) if det[j] < 0.5]
             if weak:
-                notes.append(f"{digit.name}: {', '.join(weak)} mostly from the start profile "
-                             f"(the recording determines less than half of each)")
+                notes.append(
+                    f"{digit.name}: {', '.join(weak)} mostly from the start profile "
+                    f"(the recording determines less than half of each)"
+                )
         digits.append(_with_values(digit, s.values, 1.0))
-        out.append(DigitFit(
-            name=digit.name, values=s.values.copy(), std=std, determined=det,
-            start=_digit_values(glove.hand.digits[d]), rms_px=rms,
-            observations=int(s.err_px.size), outliers=s.outliers, total_std_mm=total_sd,
-            model=c.model, held_out_rms_px=dict(c.held_out_rms_px), holds=p.n_holds))
-    length = float(np.mean([f.values[3:6].sum() / max(f.start[3:6].sum(), 1e-9)
-                            for f in out])) * glove.hand_length_mm
-    fitted = replace(start, hand=HandModel(start.handedness, tuple(digits)),
-                     hand_length_mm=float(np.clip(length, 100.0, 300.0)))
-    return HandCalibration(glove=fitted, start=glove, scale=scale, digits=tuple(out),
-                           rms_px=math.sqrt(sq / max(count, 1)), frames=n_frames,
-                           holds=n_holds, converged=converged, iterations=evaluations,
-                           condition=max(conditions), notes=tuple(notes))
+        out.append(
+            DigitFit(
+                name=digit.name,
+                values=s.values.copy(),
+                std=std,
+                determined=det,
+                start=_digit_values(glove.hand.digits[d]),
+                rms_px=rms,
+                observations=int(s.err_px.size),
+                outliers=s.outliers,
+                total_std_mm=total_sd,
+                model=c.model,
+                held_out_rms_px=dict(c.held_out_rms_px),
+                holds=p.n_holds,
+            )
+        )
+    length = (
+        float(np.mean([f.values[3:6].sum() / max(f.start[3:6].sum(), 1e-9) for f in out]))
+        * glove.hand_length_mm
+    )
+    fitted = replace(
+        start,
+        hand=HandModel(start.handedness, tuple(digits)),
+        hand_length_mm=float(np.clip(length, 100.0, 300.0)),
+    )
+    return HandCalibration(
+        glove=fitted,
+        start=glove,
+        scale=scale,
+        digits=tuple(out),
+        rms_px=math.sqrt(sq / max(count, 1)),
+        frames=n_frames,
+        holds=n_holds,
+        converged=converged,
+        iterations=evaluations,
+        condition=max(conditions),
+        notes=tuple(notes),
+    )

@@ -43,10 +43,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, required=True, help="output folder")
     r.add_argument("--frames", type=positive_int, default=90)
     r.add_argument("--fps", type=positive_float, default=30.0)
-    r.add_argument("--distance-mm", type=positive_float, default=450.0,
-                   help="mean palm distance from the camera")
-    r.add_argument("--noise", type=nonneg_float, default=2.0, help="sensor noise sigma, "
-                   "grey levels")
+    r.add_argument(
+        "--distance-mm",
+        type=positive_float,
+        default=450.0,
+        help="mean palm distance from the camera",
+    )
+    r.add_argument(
+        "--noise", type=nonneg_float, default=2.0, help="sensor noise sigma, grey levels"
+    )
     r.add_argument("--blur", type=nonneg_float, default=0.0, help="blur, pixels")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--no-video", action="store_true", help="write PNG frames only")
@@ -56,33 +61,53 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("truth", type=Path)
     s.add_argument("--json", action="store_true")
 
-    b = sub.add_parser("bench", help="accuracy and speed on the synthetic benchmark "
-                       "(docs/benchmark.md)")
+    b = sub.add_parser(
+        "bench", help="accuracy and speed on the synthetic benchmark (docs/benchmark.md)"
+    )
     b.add_argument("--json", action="store_true", help="print one JSON object")
     size = b.add_mutually_exclusive_group()
-    size.add_argument("--frames", type=positive_int, default=None,
-                      help=f"frames per experiment and per condition motion (default "
-                      f"{BENCH_FRAMES}; still and sweep last 2 s at most)")
-    size.add_argument("--quick", action="store_true",
-                      help=f"{BENCH_QUICK_FRAMES} frames per experiment and condition motion "
-                      f"(about half the default time)")
-    b.add_argument("--conditions", nargs="*", metavar="NAME",
-                   help="conditions to run (default: all; none after the flag: none): "
-                   "baseline, dim_0.6, bright_1.4, warm_3000k, warm_3000k_calibrated, "
-                   "cool_6500k, motion_blur_8px, jpeg_q60, chroma_420, h264_style, occluded, "
-                   "distance_300, distance_500, distance_800, tilt_60, hand_small, "
-                   "hand_large, hand_small_calibrated, hand_large_calibrated, still, sweep, "
-                   "mocap (every recorded motion) or mocap:NAME")
+    size.add_argument(
+        "--frames",
+        type=positive_int,
+        default=None,
+        help=f"frames per experiment and per condition motion (default "
+        f"{BENCH_FRAMES}; still and sweep last 2 s at most)",
+    )
+    size.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{BENCH_QUICK_FRAMES} frames per experiment and condition motion "
+        f"(about half the default time)",
+    )
+    b.add_argument(
+        "--conditions",
+        nargs="*",
+        metavar="NAME",
+        help="conditions to run (default: all; none after the flag: none): "
+        "baseline, dim_0.6, bright_1.4, warm_3000k, warm_3000k_calibrated, "
+        "cool_6500k, motion_blur_8px, jpeg_q60, chroma_420, h264_style, occluded, "
+        "distance_300, distance_500, distance_800, tilt_60, hand_small, "
+        "hand_large, hand_small_calibrated, hand_large_calibrated, still, sweep, "
+        "mocap (every recorded motion) or mocap:NAME",
+    )
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--method", action="append", choices=method_choices(),
-                   help="method(s) to run (default: all)")
+    b.add_argument(
+        "--method",
+        action="append",
+        choices=method_choices(),
+        help="method(s) to run (default: all)",
+    )
 
     g = sub.add_parser("glove", help="glove profiles")
     gsub = g.add_subparsers(dest="glove_command", required=True, parser_class=Parser)
     gi = gsub.add_parser("init", help="write a profile with anthropometric defaults")
     gi.add_argument("--hand", choices=["right", "left"], required=True)
-    gi.add_argument("--hand-length-mm", type=positive_float, default=185.0,
-                    help="wrist crease to the tip of the middle finger")
+    gi.add_argument(
+        "--hand-length-mm",
+        type=positive_float,
+        default=185.0,
+        help="wrist crease to the tip of the middle finger",
+    )
     gi.add_argument("--marker-dictionary", default="DICT_4X4_50")
     gi.add_argument("--marker-id", type=int, default=0)
     gi.add_argument("--marker-size-mm", type=positive_float, default=40.0)
@@ -127,8 +152,10 @@ def cmd_glove_init(a: argparse.Namespace) -> int:
     marker = MarkerSpec(a.marker_dictionary, a.marker_id, a.marker_size_mm)
     glove = default_glove(a.hand, a.hand_length_mm, marker=marker)
     save_glove(glove, a.out)
-    print(f"wrote {a.out}: {a.hand} hand, {a.hand_length_mm:g} mm, marker "
-          f"{marker.dictionary} id {marker.marker_id} at {marker.size_mm:g} mm")
+    print(
+        f"wrote {a.out}: {a.hand} hand, {a.hand_length_mm:g} mm, marker "
+        f"{marker.dictionary} id {marker.marker_id} at {marker.size_mm:g} mm"
+    )
     return 0
 
 
@@ -136,8 +163,10 @@ def cmd_glove_check(a: argparse.Namespace) -> int:
     from imageglove.glove import load_glove
 
     g = load_glove(a.path)
-    print(f"{a.path}: valid ({g.handedness} hand, {g.hand_length_mm:g} mm, marker "
-          f"{g.marker.dictionary} id {g.marker.marker_id}, {g.marker.size_mm:g} mm)")
+    print(
+        f"{a.path}: valid ({g.handedness} hand, {g.hand_length_mm:g} mm, marker "
+        f"{g.marker.dictionary} id {g.marker.marker_id}, {g.marker.size_mm:g} mm)"
+    )
     return 0
 
 
@@ -158,10 +187,17 @@ def cmd_render(a: argparse.Namespace) -> int:
         raise InputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     camera, glove = default_camera(), default_glove()
     prog = Progress(a.frames, f"render {a.motion}")
-    seq = render_sequence(a.motion, camera, glove, frames=a.frames, seed=a.seed,
-                          distance_mm=a.distance_mm, fps=a.fps,
-                          scene=SceneOptions(noise_sigma=a.noise, blur_px=a.blur),
-                          on_frame=prog)
+    seq = render_sequence(
+        a.motion,
+        camera,
+        glove,
+        frames=a.frames,
+        seed=a.seed,
+        distance_mm=a.distance_mm,
+        fps=a.fps,
+        scene=SceneOptions(noise_sigma=a.noise, blur_px=a.blur),
+        on_frame=prog,
+    )
     save_camera(camera, out / "camera.yaml")
     save_glove(glove, out / "glove.toml")
     with PoseStreamWriter(out / "truth.jsonl") as w:
@@ -173,8 +209,10 @@ def cmd_render(a: argparse.Namespace) -> int:
         with VideoSink(out / "video.mp4", fps=a.fps, size=(camera.width, camera.height)) as v:
             for img in seq.images:
                 v.write(img)
-    print(f"wrote {a.frames} frames of '{a.motion}' to {out}/ (frames/, "
-          f"{'' if a.no_video else 'video.mp4, '}camera.yaml, glove.toml, truth.jsonl)")
+    print(
+        f"wrote {a.frames} frames of '{a.motion}' to {out}/ (frames/, "
+        f"{'' if a.no_video else 'video.mp4, '}camera.yaml, glove.toml, truth.jsonl)"
+    )
     return 0
 
 
@@ -204,9 +242,13 @@ def cmd_bench(a: argparse.Namespace) -> int:
     frames = a.frames or (BENCH_QUICK_FRAMES if a.quick else BENCH_FRAMES)
     if frames < 2:
         raise InputError(f"--frames must be at least 2, got {frames}")
-    cfg = BenchConfig(frames_per_experiment=frames, frames_per_condition=frames, seed=a.seed,
-                      methods=methods,
-                      conditions=None if a.conditions is None else tuple(a.conditions))
+    cfg = BenchConfig(
+        frames_per_experiment=frames,
+        frames_per_condition=frames,
+        seed=a.seed,
+        methods=methods,
+        conditions=None if a.conditions is None else tuple(a.conditions),
+    )
     bar: list[Progress] = []
 
     def progress(done: int, total: int) -> None:
@@ -225,10 +267,12 @@ def cmd_bench(a: argparse.Namespace) -> int:
         rows = condition_rows(report, names)
         if rows:
             print()
-            print("conditions (docs/benchmark.md): tip = 4 fingertips, mm; jnt = all 20 "
-                  "joints, deg; tracked = tracked fraction;\n  hid flag = hidden caps not "
-                  "reported tracked; palm part = palm within 5 mm/3 deg, marker partly "
-                  "covered; jitter: mm; lag: frames")
+            print(
+                "conditions (docs/benchmark.md): tip = 4 fingertips, mm; jnt = all 20 "
+                "joints, deg; tracked = tracked fraction;\n  hid flag = hidden caps not "
+                "reported tracked; palm part = palm within 5 mm/3 deg, marker partly "
+                "covered; jitter: mm; lag: frames"
+            )
             print(format_conditions_table(rows))
         print(f"\nbench: {report['config']['wall_time_s']:.0f} s wall time")
     return 0
@@ -260,25 +304,34 @@ def cmd_demo(a: argparse.Namespace) -> int:
     columns: dict[str, dict[str, Any]] = {}
     est_all: list[dict[str, Any]] = []
     truth_all: list[dict[str, Any]] = []
-    print(f"imageglove demo: {len(EXPERIMENTS)} synthetic experiments x {a.frames} frames, "
-          f"method '{method.value}', camera {camera.width}x{camera.height} (no camera needed)")
-    with PoseStreamWriter(out / "poses.jsonl") as poses, \
-            PoseStreamWriter(out / "truth.jsonl") as truth_w, \
-            VideoSink(out / "annotated.mp4", fps=30.0,
-                      size=(camera.width, camera.height)) as video:
+    print(
+        f"imageglove demo: {len(EXPERIMENTS)} synthetic experiments x {a.frames} frames, "
+        f"method '{method.value}', camera {camera.width}x{camera.height} (no camera needed)"
+    )
+    with (
+        PoseStreamWriter(out / "poses.jsonl") as poses,
+        PoseStreamWriter(out / "truth.jsonl") as truth_w,
+        VideoSink(out / "annotated.mp4", fps=30.0, size=(camera.width, camera.height)) as video,
+    ):
         render_prog = Progress(total, "render")
         track_prog = Progress(total, "track ")
         first = 0
         for i, name in enumerate(EXPERIMENTS):
-            seq = render_sequence(name, camera, glove, frames=a.frames, seed=a.seed + i,
-                                  first_index=first, on_frame=render_prog)
+            seq = render_sequence(
+                name,
+                camera,
+                glove,
+                frames=a.frames,
+                seed=a.seed + i,
+                first_index=first,
+                on_frame=render_prog,
+            )
 
             def on_pose(pose, img, _name=name) -> None:
                 video.write(annotate(img, pose, camera, glove, label=_name))
                 track_prog()
 
-            est = track_sequence(seq, camera, glove, method, first_index=first,
-                                 on_pose=on_pose)
+            est = track_sequence(seq, camera, glove, method, first_index=first, on_pose=on_pose)
             for rec in est:
                 poses.write(rec)
             for rec in seq.truth:
@@ -287,19 +340,25 @@ def cmd_demo(a: argparse.Namespace) -> int:
             est_all += est
             truth_all += seq.truth
             first += a.frames
-    columns = {"all": score(stream_from_records(est_all), stream_from_records(truth_all)),
-               **columns}
+    columns = {
+        "all": score(stream_from_records(est_all), stream_from_records(truth_all)),
+        **columns,
+    }
     print()
     print(format_table(columns))
     print()
-    print(f"wrote {out}/annotated.mp4, {out}/poses.jsonl, {out}/truth.jsonl, "
-          f"{out}/camera.yaml, {out}/glove.toml")
+    print(
+        f"wrote {out}/annotated.mp4, {out}/poses.jsonl, {out}/truth.jsonl, "
+        f"{out}/camera.yaml, {out}/glove.toml"
+    )
     print(f"score it again: imageglove score {out}/poses.jsonl {out}/truth.jsonl")
     return 0
 
 
 COMMANDS = {
-    "demo": cmd_demo, "render": cmd_render, "score": cmd_score,
+    "demo": cmd_demo,
+    "render": cmd_render,
+    "score": cmd_score,
     "bench": cmd_bench,
 }
 
@@ -317,8 +376,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"imageglove: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("imageglove: interrupted; files written so far are complete up to the last "
-              "frame", file=sys.stderr)
+        print(
+            "imageglove: interrupted; files written so far are complete up to the last frame",
+            file=sys.stderr,
+        )
         return 130
 
 

@@ -22,20 +22,35 @@ DEFAULT_FRAMES = 8
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "colors", help="learn the cap colours from frames of the gloved hand",
+        "colors",
+        help="learn the cap colours from frames of the gloved hand",
         description="Learn each cap's colour through this camera under this light from a "
         "few frames of the open, moving gloved hand (palm marker in view), write the "
         "colour model into the glove profile's [colors] table and report how well the "
-        "caps separate (docs/calibration-colors.md).")
-    p.add_argument("inputs", type=Path, nargs="+", metavar="VIDEO_OR_IMAGES",
-                   help="a video file, an image folder, or image files")
+        "caps separate (docs/calibration-colors.md).",
+    )
+    p.add_argument(
+        "inputs",
+        type=Path,
+        nargs="+",
+        metavar="VIDEO_OR_IMAGES",
+        help="a video file, an image folder, or image files",
+    )
     p.add_argument("--glove", type=Path, required=True, help="the glove profile to learn for")
     add_calibration_arg(p)
-    p.add_argument("--out", type=Path, help="where to write the updated profile (default: "
-                   "the --glove file, its previous version kept as FILE.bak)")
-    p.add_argument("--frames", type=positive_int, default=DEFAULT_FRAMES,
-                   help=f"frames with the marker to learn from (default {DEFAULT_FRAMES}; "
-                   "a video is sampled evenly)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        help="where to write the updated profile (default: "
+        "the --glove file, its previous version kept as FILE.bak)",
+    )
+    p.add_argument(
+        "--frames",
+        type=positive_int,
+        default=DEFAULT_FRAMES,
+        help=f"frames with the marker to learn from (default {DEFAULT_FRAMES}; "
+        "a video is sampled evenly)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(handler=run)
 
@@ -47,8 +62,7 @@ def _frames(inputs: list[Path], want: int) -> Iterator[np.ndarray]:
 
     from imageglove.io.sources import IMAGE_SUFFIXES, iter_frames, read_image
 
-    if len(inputs) == 1 and (inputs[0].is_dir()
-                             or inputs[0].suffix.lower() not in IMAGE_SUFFIXES):
+    if len(inputs) == 1 and (inputs[0].is_dir() or inputs[0].suffix.lower() not in IMAGE_SUFFIXES):
         path = inputs[0]
         stride = 1
         if path.is_file():
@@ -80,37 +94,51 @@ def _report(cal: Any, out: Path) -> dict[str, Any]:
             "background_fp": round(float(chosen.background_fp[k]), 6),
             "nearest_cap": DIGITS[nearest],
             "bhattacharyya_nearest": round(float(cal.bhattacharyya[k, nearest]), 2),
-            "confused_with": {DIGITS[j]: round(float(chosen.confusion[k, j]), 4)
-                              for j in others if chosen.confusion[k, j] > 0},
+            "confused_with": {
+                DIGITS[j]: round(float(chosen.confusion[k, j]), 4)
+                for j in others
+                if chosen.confusion[k, j] > 0
+            },
         }
     return {
-        "out": str(out), "space": chosen.space,
-        "frames_used": list(cal.frames_used), "frames_skipped": list(cal.frames_skipped),
+        "out": str(out),
+        "space": chosen.space,
+        "frames_used": list(cal.frames_used),
+        "frames_skipped": list(cal.frames_skipped),
         "white_balance_gains_rgb": [round(float(g), 3) for g in cal.gains_rgb],
-        "spaces": {s.space: {"error": None if not math.isfinite(s.error) else
-                             round(s.error, 5),
-                             "recall_min": round(float(s.recall.min()), 4),
-                             "background_fp": round(float(s.background_fp.sum()), 6)}
-                   for s in cal.scores},
-        "caps": caps, "warnings": list(cal.warnings),
+        "spaces": {
+            s.space: {
+                "error": None if not math.isfinite(s.error) else round(s.error, 5),
+                "recall_min": round(float(s.recall.min()), 4),
+                "background_fp": round(float(s.background_fp.sum()), 6),
+            }
+            for s in cal.scores
+        },
+        "caps": caps,
+        "warnings": list(cal.warnings),
     }
 
 
 def _print_text(rep: dict[str, Any]) -> None:
     used, skipped = rep["frames_used"], rep["frames_skipped"]
-    print(f"calibrate colors: {len(used)} frame(s) used, {len(skipped)} skipped (no palm "
-          f"marker); paper white-balance gains (R, G, B) {rep['white_balance_gains_rgb']}")
-    print("space   error     worst recall  background taken for caps   (held-out frames, "
-          "under exposure x0.7/x1.3 and a warmer/cooler light)")
+    print(
+        f"calibrate colors: {len(used)} frame(s) used, {len(skipped)} skipped (no palm "
+        f"marker); paper white-balance gains (R, G, B) {rep['white_balance_gains_rgb']}"
+    )
+    print(
+        "space   error     worst recall  background taken for caps   (held-out frames, "
+        "under exposure x0.7/x1.3 and a warmer/cooler light)"
+    )
     for name, s in rep["spaces"].items():
         err = "inf" if s["error"] is None else f"{s['error']:.5f}"
         mark = "  <- chosen: smallest error" if name == rep["space"] else ""
-        print(f"{name:<7} {err:<9} {s['recall_min']:<13.4f} {100 * s['background_fp']:.4f} %"
-              f"{mark}")
+        print(f"{name:<7} {err:<9} {s['recall_min']:<13.4f} {100 * s['background_fp']:.4f} %{mark}")
     print("cap     pixels  recall   background fp  nearest cap (Bhattacharyya distance)")
     for name, c in rep["caps"].items():
-        print(f"{name:<7} {c['pixels']:<7} {c['recall']:<8.4f} {100 * c['background_fp']:.4f} %"
-              f"       {c['nearest_cap']} ({c['bhattacharyya_nearest']:.1f})")
+        print(
+            f"{name:<7} {c['pixels']:<7} {c['recall']:<8.4f} {100 * c['background_fp']:.4f} %"
+            f"       {c['nearest_cap']} ({c['bhattacharyya_nearest']:.1f})"
+        )
     print(f"wrote {rep['out']} ([colors], space '{rep['space']}')")
 
 
@@ -124,16 +152,17 @@ def run(a: argparse.Namespace) -> int:
     for p in a.inputs:
         if not p.exists():
             raise InputError(f"{p}: no such video file, image folder or image")
-    cal = calibrate_colors(_frames(list(a.inputs), a.frames), camera, glove,
-                           max_frames=a.frames)
+    cal = calibrate_colors(_frames(list(a.inputs), a.frames), camera, glove, max_frames=a.frames)
     out: Path = a.out if a.out is not None else a.glove
     if out.resolve() == a.glove.resolve():
         backup = a.glove.with_name(a.glove.name + ".bak")
         try:
             shutil.copyfile(a.glove, backup)
         except OSError as exc:
-            raise InputError(f"{backup}: cannot keep a copy of the profile "
-                             f"({exc.strerror}); pass --out to write elsewhere") from None
+            raise InputError(
+                f"{backup}: cannot keep a copy of the profile "
+                f"({exc.strerror}); pass --out to write elsewhere"
+            ) from None
     save_glove(with_colors(glove, cal.model), out)
     rep = _report(cal, out)
     if a.json:

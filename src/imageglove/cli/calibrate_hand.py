@@ -11,14 +11,21 @@ from imageglove.cli.common import add_calibration_arg, positive_float
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("hand", help="fit link lengths, digit bases and couplings to a recording "
-                       "of the calibration motion (docs/calibration-hand.md)")
+    p = sub.add_parser(
+        "hand",
+        help="fit link lengths, digit bases and couplings to a recording "
+        "of the calibration motion (docs/calibration-hand.md)",
+    )
     p.add_argument("recording", type=Path, help="video file or image folder")
     p.add_argument("--glove", type=Path, required=True, help="the start profile (TOML)")
     add_calibration_arg(p)
     p.add_argument("--out", type=Path, required=True, help="the fitted profile (TOML)")
-    p.add_argument("--fps", type=positive_float, default=30.0,
-                   help="frame rate of an image folder (for timestamps)")
+    p.add_argument(
+        "--fps",
+        type=positive_float,
+        default=30.0,
+        help="frame rate of an image folder (for timestamps)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
     p.set_defaults(handler=run)
 
@@ -42,16 +49,22 @@ def run(a: argparse.Namespace) -> int:
     if a.json:
         print(json.dumps(report, indent=2))
         return 0
-    print(f"{a.recording}: {obs.frames_read} frames, marker in {obs.marker_frames}, "
-          f"{result.holds} held stretches used; size {result.scale:.3f} x the start profile")
-    print(f"fit: {result.rms_px:.2f} px RMS, {result.iterations} evaluations, "
-          f"condition {result.condition:.3g}")
+    print(
+        f"{a.recording}: {obs.frames_read} frames, marker in {obs.marker_frames}, "
+        f"{result.holds} held stretches used; size {result.scale:.3f} x the start profile"
+    )
+    print(
+        f"fit: {result.rms_px:.2f} px RMS, {result.iterations} evaluations, "
+        f"condition {result.condition:.3g}"
+    )
     print(f"{'digit':<7} {'rms px':>6}  {'L1 L2 L3 mm (start)':<34} {'total mm':>14}")
     for d in result.digits:
         lengths = " ".join(f"{v:5.1f}" for v in d.lengths_mm)
         start = " ".join(f"{v:.1f}" for v in d.start[3:6])
-        print(f"{d.name:<7} {d.rms_px:6.2f}  {lengths} ({start}){'':<3} "
-              f"{d.total_mm:6.1f} ± {d.total_std_mm:.1f}")
+        print(
+            f"{d.name:<7} {d.rms_px:6.2f}  {lengths} ({start}){'':<3} "
+            f"{d.total_mm:6.1f} ± {d.total_std_mm:.1f}"
+        )
     for note in result.notes:
         print(f"note: {note}")
     print(f"wrote {a.out} (hand length {result.glove.hand_length_mm:.1f} mm)")

@@ -87,8 +87,10 @@ def nonneg_float(text: str) -> float:
 # (``--calibration camera.yaml``). Every command uses these two flags for them.
 
 CALIBRATION_SUFFIXES = (".yaml", ".yml", ".xml", ".json")
-CALIBRATION_HELP = ("OpenCV camera calibration file (YAML, from 'imageglove calibrate camera'; "
-                    "default: an uncalibrated webcam)")
+CALIBRATION_HELP = (
+    "OpenCV camera calibration file (YAML, from 'imageglove calibrate camera'; "
+    "default: an uncalibrated webcam)"
+)
 
 
 def camera_device(text: str) -> int | str:
@@ -98,7 +100,8 @@ def camera_device(text: str) -> int | str:
         raise argparse.ArgumentTypeError(
             f"{text!r} looks like a calibration file; --camera names the live camera (an "
             f"index such as 0 or a device such as /dev/video0); pass the file as "
-            f"--calibration {text}")
+            f"--calibration {text}"
+        )
     from imageglove.errors import InputError
     from imageglove.io.webcam import parse_device
 
@@ -110,8 +113,8 @@ def camera_device(text: str) -> int | str:
 
 def _calibration_moved(text: str) -> str:
     raise argparse.ArgumentTypeError(
-        f"this command reads no live camera; pass the calibration file as --calibration "
-        f"{text}")
+        f"this command reads no live camera; pass the calibration file as --calibration {text}"
+    )
 
 
 def add_calibration_arg(p: argparse.ArgumentParser, *, live_camera: bool = False) -> None:

@@ -25,24 +25,46 @@ LIVE_WARMUP_FRAMES = 10
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "doctor", help="check a whole set-up and say what to fix",
+        "doctor",
+        help="check a whole set-up and say what to fix",
         description="Check the camera file, the glove profile and a recorded or live view "
         "of the gloved hand: the marker, the caps, the lighting. Exit 0: no FAIL (warnings "
-        "allowed); 1: something FAILs; 2: a file cannot be read. See docs/doctor.md.")
-    p.add_argument("input", type=Path, nargs="?",
-                   help="an image, a video file or a folder of images of the gloved hand")
-    p.add_argument("--calibration", type=Path, metavar="FILE",
-                   help="OpenCV camera calibration file (YAML, from 'imageglove calibrate "
-                   "camera'; default: an uncalibrated webcam at the frames' size)")
-    p.add_argument("--glove", type=Path, help="glove profile TOML (default: a right hand "
-                   "of 185 mm)")
-    p.add_argument("--camera", type=camera_device, metavar="N|DEVICE",
-                   help="look through this live camera (index or device path) instead")
-    p.add_argument("--frames", type=positive_int, default=DEFAULT_FRAMES,
-                   help=f"frames to look at in a video, folder or live camera "
-                        f"(default {DEFAULT_FRAMES})")
-    p.add_argument("--fps", type=positive_float, default=30.0,
-                   help="frame rate of an image folder (its timestamps are not measured)")
+        "allowed); 1: something FAILs; 2: a file cannot be read. See docs/doctor.md.",
+    )
+    p.add_argument(
+        "input",
+        type=Path,
+        nargs="?",
+        help="an image, a video file or a folder of images of the gloved hand",
+    )
+    p.add_argument(
+        "--calibration",
+        type=Path,
+        metavar="FILE",
+        help="OpenCV camera calibration file (YAML, from 'imageglove calibrate "
+        "camera'; default: an uncalibrated webcam at the frames' size)",
+    )
+    p.add_argument(
+        "--glove", type=Path, help="glove profile TOML (default: a right hand of 185 mm)"
+    )
+    p.add_argument(
+        "--camera",
+        type=camera_device,
+        metavar="N|DEVICE",
+        help="look through this live camera (index or device path) instead",
+    )
+    p.add_argument(
+        "--frames",
+        type=positive_int,
+        default=DEFAULT_FRAMES,
+        help=f"frames to look at in a video, folder or live camera (default {DEFAULT_FRAMES})",
+    )
+    p.add_argument(
+        "--fps",
+        type=positive_float,
+        default=30.0,
+        help="frame rate of an image folder (its timestamps are not measured)",
+    )
     p.add_argument("--json", action="store_true", help="print the diagnosis as JSON")
     p.set_defaults(handler=run)
 
@@ -116,11 +138,16 @@ def run(a: argparse.Namespace) -> int:
     elif a.input is not None:
         where = a.input.name or str(a.input)
         frames, measured = _read_input(a.input, a.frames, a.fps)
-    diagnosis = diagnose(frames, camera=camera, glove=glove,
-                         camera_source=None if a.calibration is None else str(a.calibration),
-                         glove_source=None if a.glove is None else str(a.glove),
-                         where=where, timestamps_measured=measured,
-                         source_checks=source_checks)
+    diagnosis = diagnose(
+        frames,
+        camera=camera,
+        glove=glove,
+        camera_source=None if a.calibration is None else str(a.calibration),
+        glove_source=None if a.glove is None else str(a.glove),
+        where=where,
+        timestamps_measured=measured,
+        source_checks=source_checks,
+    )
     if a.json:
         print(json.dumps(diagnosis.as_dict(), indent=2, allow_nan=False))
     else:

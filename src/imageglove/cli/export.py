@@ -17,24 +17,34 @@ MISMATCH_LIMIT_MM = 1.0
 
 def register(sub: Any) -> None:
     b = sub.add_parser(
-        "export-bvh", help="write a pose stream as a BVH animation of the hand",
+        "export-bvh",
+        help="write a pose stream as a BVH animation of the hand",
         description="Write the glove profile's hand skeleton and the stream's palm pose and "
-                    "joint angles as BVH (millimetres, degrees, camera frame; "
-                    "docs/formats.md, 'BVH export').")
+        "joint angles as BVH (millimetres, degrees, camera frame; "
+        "docs/formats.md, 'BVH export').",
+    )
     b.add_argument("poses", type=Path, help="pose stream (JSON Lines) from track or render")
     b.add_argument("--out", type=Path, required=True, help="BVH file to write")
-    b.add_argument("--glove", type=Path,
-                   help="the glove profile TOML the stream was tracked with (default: the "
-                        "default right hand, as track uses without --glove)")
-    b.add_argument("--fps", type=positive_float,
-                   help="frame rate of the animation (default: from the stream's timestamps)")
+    b.add_argument(
+        "--glove",
+        type=Path,
+        help="the glove profile TOML the stream was tracked with (default: the "
+        "default right hand, as track uses without --glove)",
+    )
+    b.add_argument(
+        "--fps",
+        type=positive_float,
+        help="frame rate of the animation (default: from the stream's timestamps)",
+    )
     b.set_defaults(handler=run_bvh)
 
     c = sub.add_parser(
-        "export-csv", help="write a pose stream as a CSV table",
+        "export-csv",
+        help="write a pose stream as a CSV table",
         description="Write one row per frame, one column per number: palm position and "
-                    "quaternion, each digit's status, tip and joint angles in degrees; "
-                    "empty cells for nulls (docs/formats.md, 'CSV export').")
+        "quaternion, each digit's status, tip and joint angles in degrees; "
+        "empty cells for nulls (docs/formats.md, 'CSV export').",
+    )
     c.add_argument("poses", type=Path, help="pose stream (JSON Lines) from track or render")
     c.add_argument("--out", type=Path, required=True, help="CSV file to write")
     c.set_defaults(handler=run_csv)
@@ -54,11 +64,15 @@ def run_bvh(a: argparse.Namespace) -> int:
         raise InputError(
             f"{a.poses} was not tracked with {which}: its fingertips are a median "
             f"{gap:.1f} mm from that skeleton's; pass the profile used for tracking with "
-            "--glove")
+            "--glove"
+        )
     write_bvh(stream, glove, a.out, fps=a.fps)
     _, held = held_palm_poses(stream)
-    note = (f"; {held} frame{'s' if held != 1 else ''} without a palm pose hold the last "
-            "pose" if held else "")
+    note = (
+        f"; {held} frame{'s' if held != 1 else ''} without a palm pose hold the last pose"
+        if held
+        else ""
+    )
     print(f"wrote {a.out}: {len(stream)} frames, {glove.handedness} hand{note}")
     return 0
 

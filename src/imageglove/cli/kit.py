@@ -17,23 +17,37 @@ DEFAULT_DPI = 300
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "kit", help="the printable glove kit: marker, scale check, board, guide",
+        "kit",
+        help="the printable glove kit: marker, scale check, board, guide",
         description="Write the glove kit: the palm marker at its exact printed size, a ruler "
-                    "and a check square for the printer's scale, cap colour swatches, the "
-                    "calibration board and a guide to making the glove (docs/kit.md).")
-    p.add_argument("--paper", choices=PAPERS, default="a4",
-                   help="sheet size (default: a4)")
-    p.add_argument("--out", type=Path, required=True,
-                   help="kit.pdf, or kit.png for one PNG per page (kit-1.png, kit-2.png, ...)")
-    p.add_argument("--glove", type=Path,
-                   help="glove profile TOML whose marker and cap colours to print (default: "
-                        "the default profile: DICT_4X4_50 id 0, 40 mm, the thesis's colours)")
-    p.add_argument("--board", metavar="SPEC",
-                   help="calibration board, e.g. charuco:6x8:25:18:DICT_5X5_100 or "
-                        "chessboard:9x6:25 (default: charuco:6x8:25:18:DICT_5X5_100)")
-    p.add_argument("--dpi", type=positive_int, default=DEFAULT_DPI,
-                   help=f"resolution of PNG output (default: {DEFAULT_DPI}); stored in the "
-                        "files")
+        "and a check square for the printer's scale, cap colour swatches, the "
+        "calibration board and a guide to making the glove (docs/kit.md).",
+    )
+    p.add_argument("--paper", choices=PAPERS, default="a4", help="sheet size (default: a4)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        help="kit.pdf, or kit.png for one PNG per page (kit-1.png, kit-2.png, ...)",
+    )
+    p.add_argument(
+        "--glove",
+        type=Path,
+        help="glove profile TOML whose marker and cap colours to print (default: "
+        "the default profile: DICT_4X4_50 id 0, 40 mm, the thesis's colours)",
+    )
+    p.add_argument(
+        "--board",
+        metavar="SPEC",
+        help="calibration board, e.g. charuco:6x8:25:18:DICT_5X5_100 or "
+        "chessboard:9x6:25 (default: charuco:6x8:25:18:DICT_5X5_100)",
+    )
+    p.add_argument(
+        "--dpi",
+        type=positive_int,
+        default=DEFAULT_DPI,
+        help=f"resolution of PNG output (default: {DEFAULT_DPI}); stored in the files",
+    )
     p.set_defaults(handler=run)
 
 
@@ -50,7 +64,9 @@ def run(a: argparse.Namespace) -> int:
         print(f"imageglove: warning: {w}", file=sys.stderr)
     m = glove.marker
     where = str(paths[0]) if len(paths) == 1 else f"{paths[0]} ... {paths[-1].name}"
-    print(f"wrote {where}: {len(layout.pages)} {a.paper} pages; marker {m.dictionary} id "
-          f"{m.marker_id} at {m.size_mm:g} mm, {board.describe()}. Print at 100 % and "
-          "measure the 50 mm square.")
+    print(
+        f"wrote {where}: {len(layout.pages)} {a.paper} pages; marker {m.dictionary} id "
+        f"{m.marker_id} at {m.size_mm:g} mm, {board.describe()}. Print at 100 % and "
+        "measure the 50 mm square."
+    )
     return 0

@@ -25,55 +25,87 @@ VMC_DEFAULT = "127.0.0.1:39539"
 VIEW_DEFAULT_PORT = 8000
 
 
-
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "track", help="track a camera, a video file or a folder of images",
+        "track",
+        help="track a camera, a video file or a folder of images",
         description="Track the gloved hand: each frame's palm pose and joint angles go to "
         "the pose stream (--out) and to any live streams. A camera (--camera) or a "
         "recording played as one (--realtime) is tracked live: only the newest frame is "
-        "processed, stale ones are dropped and counted. Stop a live run with Ctrl-C.")
+        "processed, stale ones are dropped and counted. Stop a live run with Ctrl-C.",
+    )
     p.add_argument("input", type=Path, nargs="?", help="video file or image folder")
-    p.add_argument("--camera", type=camera_device, metavar="N|DEVICE",
-                   help="track this live camera (index such as 0, or a device such as "
-                   "/dev/video0) instead of INPUT")
+    p.add_argument(
+        "--camera",
+        type=camera_device,
+        metavar="N|DEVICE",
+        help="track this live camera (index such as 0, or a device such as "
+        "/dev/video0) instead of INPUT",
+    )
     add_calibration_arg(p, live_camera=True)
-    p.add_argument("--glove", type=Path, help="glove profile TOML (default: a right hand "
-                   "of 185 mm)")
+    p.add_argument(
+        "--glove", type=Path, help="glove profile TOML (default: a right hand of 185 mm)"
+    )
     p.add_argument("--method", choices=method_choices(), default=method_choices()[-1])
     f = p.add_argument_group("files")
     f.add_argument("--out", type=Path, help="pose stream (JSON Lines), written frame by frame")
     f.add_argument("--video", type=Path, help="also write an annotated video here")
     s = p.add_argument_group("source")
-    s.add_argument("--fps", type=positive_float, default=None,
-                   help="camera: the frame rate to ask for; image folder: its frame rate "
-                   "(default 30)")
+    s.add_argument(
+        "--fps",
+        type=positive_float,
+        default=None,
+        help="camera: the frame rate to ask for; image folder: its frame rate (default 30)",
+    )
     s.add_argument("--width", type=positive_int, help="camera: the width to ask for")
     s.add_argument("--height", type=positive_int, help="camera: the height to ask for")
-    s.add_argument("--mjpg", action="store_true",
-                   help="camera: ask for MJPG (most USB webcams give their full frame rate "
-                   "only in MJPG)")
-    s.add_argument("--reconnect", action="store_true",
-                   help="camera: when it stops sending frames, wait for it and go on "
-                   "(default: end the run, keeping everything written)")
-    s.add_argument("--realtime", action="store_true",
-                   help="INPUT: play it as if it were a camera, in real time, dropping "
-                   "the frames tracking has no time for")
+    s.add_argument(
+        "--mjpg",
+        action="store_true",
+        help="camera: ask for MJPG (most USB webcams give their full frame rate only in MJPG)",
+    )
+    s.add_argument(
+        "--reconnect",
+        action="store_true",
+        help="camera: when it stops sending frames, wait for it and go on "
+        "(default: end the run, keeping everything written)",
+    )
+    s.add_argument(
+        "--realtime",
+        action="store_true",
+        help="INPUT: play it as if it were a camera, in real time, dropping "
+        "the frames tracking has no time for",
+    )
     s.add_argument("--frames", type=positive_int, metavar="N", help="stop after N frames")
     o = p.add_argument_group("live streams (docs/streams.md, docs/live-view.md)")
     o.add_argument("--osc", metavar="HOST:PORT", help="send OSC bundles here")
-    o.add_argument("--vmc", metavar="HOST:PORT", nargs="?", const=VMC_DEFAULT,
-                   help=f"send the VMC protocol (avatar fingers) here (default "
-                   f"{VMC_DEFAULT})")
-    o.add_argument("--ws", type=port_number, metavar="PORT",
-                   help="serve a WebSocket on this port: one pose-stream JSON per frame")
-    o.add_argument("--view", type=port_number, metavar="PORT", nargs="?",
-                   const=VIEW_DEFAULT_PORT,
-                   help=f"serve the live view web page on this port (default "
-                   f"{VIEW_DEFAULT_PORT})")
-    o.add_argument("--host", default="127.0.0.1",
-                   help="address the WebSocket and the live view listen on (default "
-                   "127.0.0.1: this computer only; 0.0.0.0 opens them to the network)")
+    o.add_argument(
+        "--vmc",
+        metavar="HOST:PORT",
+        nargs="?",
+        const=VMC_DEFAULT,
+        help=f"send the VMC protocol (avatar fingers) here (default {VMC_DEFAULT})",
+    )
+    o.add_argument(
+        "--ws",
+        type=port_number,
+        metavar="PORT",
+        help="serve a WebSocket on this port: one pose-stream JSON per frame",
+    )
+    o.add_argument(
+        "--view",
+        type=port_number,
+        metavar="PORT",
+        nargs="?",
+        const=VIEW_DEFAULT_PORT,
+        help=f"serve the live view web page on this port (default {VIEW_DEFAULT_PORT})",
+    )
+    o.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address the WebSocket and the live view listen on (default "
+        "127.0.0.1: this computer only; 0.0.0.0 opens them to the network)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -82,19 +114,25 @@ def _check(a: argparse.Namespace) -> None:
     if live and a.input is not None:
         raise InputError("give either INPUT or --camera N, not both")
     if not live and a.input is None:
-        raise InputError("give a video file or image folder (INPUT), or --camera N for a "
-                         "live camera")
+        raise InputError(
+            "give a video file or image folder (INPUT), or --camera N for a live camera"
+        )
     if not any((a.out, a.video, a.osc, a.vmc)) and a.ws is None and a.view is None:
-        raise InputError("nothing to write: give --out poses.jsonl, and/or a live stream "
-                         "(--view, --osc, --vmc, --ws)")
+        raise InputError(
+            "nothing to write: give --out poses.jsonl, and/or a live stream "
+            "(--view, --osc, --vmc, --ws)"
+        )
     if not live:
-        for flag, value in (("--width", a.width), ("--height", a.height),
-                            ("--mjpg", a.mjpg or None), ("--reconnect", a.reconnect or None)):
+        for flag, value in (
+            ("--width", a.width),
+            ("--height", a.height),
+            ("--mjpg", a.mjpg or None),
+            ("--reconnect", a.reconnect or None),
+        ):
             if value is not None:
                 raise InputError(f"{flag} applies to a live camera (--camera N) only")
     elif a.realtime:
-        raise InputError("--realtime plays INPUT as a camera; a live camera is real time "
-                         "already")
+        raise InputError("--realtime plays INPUT as a camera; a live camera is real time already")
     if not live and not a.input.exists():
         raise InputError(f"{a.input}: no such video file or image folder")
 
@@ -114,8 +152,13 @@ def open_frames(a: argparse.Namespace) -> Iterator[tuple[Any, str, Any]]:
         if a.camera is not None:
             from imageglove.io.webcam import WebcamRequest, open_webcam
 
-            webcam = stack.enter_context(open_webcam(WebcamRequest(
-                device=a.camera, width=a.width, height=a.height, fps=a.fps, mjpg=a.mjpg)))
+            webcam = stack.enter_context(
+                open_webcam(
+                    WebcamRequest(
+                        device=a.camera, width=a.width, height=a.height, fps=a.fps, mjpg=a.mjpg
+                    )
+                )
+            )
             cam, description = webcam, webcam.describe()
         else:
             cam = stack.enter_context(ReplayCamera(a.input, fps=a.fps or 30.0))
@@ -125,8 +168,9 @@ def open_frames(a: argparse.Namespace) -> Iterator[tuple[Any, str, Any]]:
         yield grabber, description, grabber
 
 
-def _sinks(a: argparse.Namespace, camera: Any, glove: Any, stack: contextlib.ExitStack, *,
-           files: bool) -> list[Any]:
+def _sinks(
+    a: argparse.Namespace, camera: Any, glove: Any, stack: contextlib.ExitStack, *, files: bool
+) -> list[Any]:
     """Open the streams (``files=False``) or the files (``files=True``) the arguments ask
     for; each is closed by ``stack``."""
     sinks: list[Any] = []
@@ -164,8 +208,11 @@ def _sinks(a: argparse.Namespace, camera: Any, glove: Any, stack: contextlib.Exi
     if a.view is not None:
         from imageglove.view.server import LiveView
 
-        view = opened(LiveView(glove=glove, camera=camera, host=a.host, port=a.view,
-                               port_option="--view PORT"))
+        view = opened(
+            LiveView(
+                glove=glove, camera=camera, host=a.host, port=a.view, port_option="--view PORT"
+            )
+        )
         print(f"live view: {view.url}", file=sys.stderr)
     return sinks
 
@@ -188,18 +235,25 @@ def run(a: argparse.Namespace) -> int:
     # must not truncate an existing pose stream.
     with contextlib.ExitStack() as streams:
         sinks = _sinks(a, camera, glove, streams, files=False)
-        with open_frames(a) as (frames, description, grabber), \
-                contextlib.ExitStack() as files:
+        with open_frames(a) as (frames, description, grabber), contextlib.ExitStack() as files:
             sinks += _sinks(a, camera, glove, files, files=True)
             if grabber is not None:
                 print(f"tracking {description}; Ctrl-C stops", file=sys.stderr)
-            summary = run_live(frames, tracker, sinks=sinks, camera=camera, glove=glove,
-                               draw_overlay=bool(a.video) or a.view is not None,
-                               max_frames=a.frames)
+            summary = run_live(
+                frames,
+                tracker,
+                sinks=sinks,
+                camera=camera,
+                glove=glove,
+                draw_overlay=bool(a.video) or a.view is not None,
+                max_frames=a.frames,
+            )
             source = None if grabber is None else grabber.stats()
             ended = None if grabber is None else grabber.ended_reason
-    lines = [f"tracked {summary.frames} frames from {description} "
-             f"({summary.processing_ms_median:.1f} ms each, median)"]
+    lines = [
+        f"tracked {summary.frames} frames from {description} "
+        f"({summary.processing_ms_median:.1f} ms each, median)"
+    ]
     if source is not None:
         lines.append(f"  source: {source.describe()}")
     for sink in sinks:

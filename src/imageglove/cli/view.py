@@ -15,19 +15,31 @@ DEFAULT_PORT = 8000
 
 def register(sub: Any) -> None:
     p = sub.add_parser(
-        "view", help="replay a pose stream in the live view page (docs/live-view.md)",
+        "view",
+        help="replay a pose stream in the live view page (docs/live-view.md)",
         description="Serve the live view page (the 3D hand, each digit's status) and play "
         "a recorded pose stream into it at its own timestamps, looping; the page can pause "
-        "and seek. Stop with Ctrl-C.")
+        "and seek. Stop with Ctrl-C.",
+    )
     p.add_argument("poses", type=Path, help="a pose stream (JSON Lines) from track --out")
-    p.add_argument("--glove", type=Path, help="the glove profile it was tracked with "
-                   "(default: a right hand of 185 mm)")
+    p.add_argument(
+        "--glove",
+        type=Path,
+        help="the glove profile it was tracked with (default: a right hand of 185 mm)",
+    )
     add_calibration_arg(p)
-    p.add_argument("--port", type=port_number, default=DEFAULT_PORT,
-                   help=f"port of the page (default {DEFAULT_PORT})")
-    p.add_argument("--host", default="127.0.0.1",
-                   help="address to listen on (default 127.0.0.1: this computer only; "
-                   "0.0.0.0 opens it to the network)")
+    p.add_argument(
+        "--port",
+        type=port_number,
+        default=DEFAULT_PORT,
+        help=f"port of the page (default {DEFAULT_PORT})",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1: this computer only; "
+        "0.0.0.0 opens it to the network)",
+    )
     p.add_argument("--speed", type=positive_float, default=1.0, help="playback rate")
     p.add_argument("--once", action="store_true", help="play once and exit, not in a loop")
     p.set_defaults(handler=run)
@@ -40,12 +52,22 @@ def run(a: argparse.Namespace) -> int:
 
     camera = load_camera(a.calibration) if a.calibration else default_camera()
     glove = load_glove(a.glove) if a.glove else default_glove()
-    view, player = open_replay(a.poses, glove=glove, camera=camera, host=a.host,
-                               port=a.port, loop=not a.once, speed=a.speed,
-                               port_option="--port PORT")
+    view, player = open_replay(
+        a.poses,
+        glove=glove,
+        camera=camera,
+        host=a.host,
+        port=a.port,
+        loop=not a.once,
+        speed=a.speed,
+        port_option="--port PORT",
+    )
     try:
-        print(f"view: {view.url}  ({len(player.records)} frames of {a.poses}; Ctrl-C stops)",
-              file=sys.stderr, flush=True)
+        print(
+            f"view: {view.url}  ({len(player.records)} frames of {a.poses}; Ctrl-C stops)",
+            file=sys.stderr,
+            flush=True,
+        )
         try:
             while not player.wait(timeout=0.5):
                 pass

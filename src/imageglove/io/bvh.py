@@ -32,8 +32,10 @@ ROTATION_CHANNELS = ("Zrotation", "Yrotation", "Xrotation")
 #: The BVH names of each digit's three moving joints, in chain order.
 BVH_JOINTS: dict[str, tuple[str, str, str]] = {
     "thumb": ("Thumb_CM", "Thumb_MP", "Thumb_IP"),
-    **{d: (f"{d.capitalize()}_MCP", f"{d.capitalize()}_PIP", f"{d.capitalize()}_DIP")
-       for d in DIGITS[1:]},
+    **{
+        d: (f"{d.capitalize()}_MCP", f"{d.capitalize()}_PIP", f"{d.capitalize()}_DIP")
+        for d in DIGITS[1:]
+    },
 }
 
 #: The fixed joint of each digit, at its first joint's centre.
@@ -87,8 +89,10 @@ def frame_time_s(stream: PoseStream, fps: float | None = None) -> float:
     steps = np.diff(np.asarray(stream.timestamps_s, dtype=np.float64))
     step = float(np.median(steps)) if steps.size else math.nan
     if not (math.isfinite(step) and step > 0):
-        raise InputError("cannot tell the frame time from the stream's timestamps "
-                         f"({len(stream)} frame(s)); give the frame rate (--fps)")
+        raise InputError(
+            "cannot tell the frame time from the stream's timestamps "
+            f"({len(stream)} frame(s)); give the frame rate (--fps)"
+        )
     return step
 
 
@@ -143,20 +147,37 @@ def _vec(v: np.ndarray | Sequence[float], digits: int = 6) -> str:
 
 def _hierarchy(glove: GloveProfile) -> list[str]:
     rot = " ".join(ROTATION_CHANNELS)
-    lines = ["HIERARCHY", "ROOT Palm", "{", "\tOFFSET 0.0 0.0 0.0",
-             f"\tCHANNELS 6 Xposition Yposition Zposition {rot}"]
+    lines = [
+        "HIERARCHY",
+        "ROOT Palm",
+        "{",
+        "\tOFFSET 0.0 0.0 0.0",
+        f"\tCHANNELS 6 Xposition Yposition Zposition {rot}",
+    ]
     for digit in glove.hand.digits:
         along = R_base_joint(digit).T @ np.array([1.0, 0.0, 0.0])  # x_base, joint axes
-        offsets = [digit.T_palm_base[:3, 3], np.zeros(3),
-                   digit.lengths_mm[0] * along, digit.lengths_mm[1] * along]
+        offsets = [
+            digit.T_palm_base[:3, 3],
+            np.zeros(3),
+            digit.lengths_mm[0] * along,
+            digit.lengths_mm[1] * along,
+        ]
         names = (BVH_BASES[digit.name], *BVH_JOINTS[digit.name])
         for depth, (name, offset) in enumerate(zip(names, offsets, strict=True), start=1):
             tab = "\t" * depth
-            lines += [f"{tab}JOINT {name}", f"{tab}{{", f"{tab}\tOFFSET {_vec(offset)}",
-                      f"{tab}\tCHANNELS 3 {rot}"]
+            lines += [
+                f"{tab}JOINT {name}",
+                f"{tab}{{",
+                f"{tab}\tOFFSET {_vec(offset)}",
+                f"{tab}\tCHANNELS 3 {rot}",
+            ]
         tab = "\t" * (len(names) + 1)
-        lines += [f"{tab}End Site", f"{tab}{{",
-                  f"{tab}\tOFFSET {_vec(digit.lengths_mm[2] * along)}", f"{tab}}}"]
+        lines += [
+            f"{tab}End Site",
+            f"{tab}{{",
+            f"{tab}\tOFFSET {_vec(digit.lengths_mm[2] * along)}",
+            f"{tab}}}",
+        ]
         for depth in range(len(names), 0, -1):
             lines.append("\t" * depth + "}")
     lines.append("}")
@@ -191,8 +212,7 @@ def bvh_text(stream: PoseStream, glove: GloveProfile, *, fps: float | None = Non
         raise InputError("the pose stream has joint angles that are not numbers")
     dt = frame_time_s(stream, fps)
     T, _ = held_palm_poses(stream)
-    bases = [euler_zyx_deg(d.T_palm_base[:3, :3] @ R_base_joint(d))
-             for d in glove.hand.digits]
+    bases = [euler_zyx_deg(d.T_palm_base[:3, :3] @ R_base_joint(d)) for d in glove.hand.digits]
     deg = np.degrees(angles)
     lines = _hierarchy(glove)
     lines += ["MOTION", f"Frames: {n}", f"Frame Time: {dt:.8f}"]
@@ -200,16 +220,19 @@ def bvh_text(stream: PoseStream, glove: GloveProfile, *, fps: float | None = Non
         values = [_vec(T[i, :3, 3]), _vec(euler_zyx_deg(T[i, :3, :3]))]
         for k in range(len(DIGITS)):
             a = deg[i, k]
-            values += [_vec(bases[k]),
-                       _vec([a[0], a[1], 0.0]),  # abduction, first flexion
-                       _vec([0.0, a[2], 0.0]),
-                       _vec([0.0, a[3], 0.0])]
+            values += [
+                _vec(bases[k]),
+                _vec([a[0], a[1], 0.0]),  # abduction, first flexion
+                _vec([0.0, a[2], 0.0]),
+                _vec([0.0, a[3], 0.0]),
+            ]
         lines.append(" ".join(values))
     return "\n".join(lines) + "\n"
 
 
-def write_bvh(stream: PoseStream, glove: GloveProfile, path: str | Path, *,
-              fps: float | None = None) -> None:
+def write_bvh(
+    stream: PoseStream, glove: GloveProfile, path: str | Path, *, fps: float | None = None
+) -> None:
     """Write :func:`bvh_text` to ``path``.
 
     Raises

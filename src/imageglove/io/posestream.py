@@ -35,13 +35,22 @@ def _list(a: np.ndarray | None, digits: int = 4) -> list | None:
     return np.round(arr, digits).tolist()
 
 
-def pose_record(*, frame_index: int, timestamp_s: float, palm_status: str,
-                T_camera_palm: np.ndarray | None, digit_statuses: Sequence[str],
-                confidences: Sequence[float], tips_px: np.ndarray, tips_camera: np.ndarray,
-                angles_rad: np.ndarray, marker_error_px: float = math.nan,
-                palm_source: str | None = None,
-                timings_ms: dict[str, float] | None = None,
-                truth: dict[str, Any] | None = None) -> dict[str, Any]:
+def pose_record(
+    *,
+    frame_index: int,
+    timestamp_s: float,
+    palm_status: str,
+    T_camera_palm: np.ndarray | None,
+    digit_statuses: Sequence[str],
+    confidences: Sequence[float],
+    tips_px: np.ndarray,
+    tips_camera: np.ndarray,
+    angles_rad: np.ndarray,
+    marker_error_px: float = math.nan,
+    palm_source: str | None = None,
+    timings_ms: dict[str, float] | None = None,
+    truth: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """One frame as the stream's JSON object.
 
     ``tips_px`` (5, 2) pixels; ``tips_camera`` (5, 3) mm camera frame; ``angles_rad`` (5, 4)
@@ -55,8 +64,7 @@ def pose_record(*, frame_index: int, timestamp_s: float, palm_status: str,
             "confidence": round(float(confidences[i]), 4),
             "tip_px": _list(tips_px[i], 3),
             "tip_camera_mm": _list(tips_camera[i], 3),
-            "joints_deg": {j: round(float(deg[i, k]), 3)
-                           for k, j in enumerate(JOINT_NAMES[name])},
+            "joints_deg": {j: round(float(deg[i, k]), 3) for k, j in enumerate(JOINT_NAMES[name])},
         }
     rec: dict[str, Any] = {
         "format": FORMAT_NAME,
@@ -66,8 +74,9 @@ def pose_record(*, frame_index: int, timestamp_s: float, palm_status: str,
         "palm": {
             "status": palm_status,
             "T_camera_palm": _list(T_camera_palm, 7),
-            "marker_error_px": (round(float(marker_error_px), 4)
-                                if math.isfinite(marker_error_px) else None),
+            "marker_error_px": (
+                round(float(marker_error_px), 4) if math.isfinite(marker_error_px) else None
+            ),
             "source": palm_source,
         },
         "digits": digits,
@@ -87,8 +96,9 @@ class PoseStreamWriter:
         try:
             self._file: IO[str] = self.path.open("w", encoding="utf-8")
         except OSError as exc:
-            raise InputError(f"{self.path}: cannot write the pose stream "
-                             f"({exc.strerror})") from None
+            raise InputError(
+                f"{self.path}: cannot write the pose stream ({exc.strerror})"
+            ) from None
         self.frames_written = 0
 
     def write(self, record: dict[str, Any]) -> None:
@@ -96,8 +106,10 @@ class PoseStreamWriter:
             self._file.write(json.dumps(record, separators=(",", ":")) + "\n")
             self._file.flush()
         except OSError as exc:
-            raise InputError(f"{self.path}: cannot write the pose stream ({exc.strerror}); "
-                             f"its first {self.frames_written} frames are complete") from None
+            raise InputError(
+                f"{self.path}: cannot write the pose stream ({exc.strerror}); "
+                f"its first {self.frames_written} frames are complete"
+            ) from None
         self.frames_written += 1
 
     def close(self) -> None:
@@ -156,8 +168,10 @@ def _parse(rec: Any, where: str) -> tuple:
     if not isinstance(rec, dict) or rec.get("format") != FORMAT_NAME:
         raise InputError(f"{where}: not an imageglove pose-stream line")
     if rec.get("version") != FORMAT_VERSION:
-        raise InputError(f"{where}: pose-stream version {rec.get('version')!r} is not "
-                         f"supported (this imageglove reads version {FORMAT_VERSION})")
+        raise InputError(
+            f"{where}: pose-stream version {rec.get('version')!r} is not "
+            f"supported (this imageglove reads version {FORMAT_VERSION})"
+        )
     try:
         palm = rec["palm"]
         if palm["status"] not in PALM_STATUSES:
@@ -174,8 +188,19 @@ def _parse(rec: Any, where: str) -> tuple:
             cam.append(_array(d["tip_camera_mm"], (3,), f"{where}: {name}.tip_camera_mm"))
             joints = d["joints_deg"]
             ang.append([math.radians(float(joints[j])) for j in JOINT_NAMES[name]])
-        return (int(rec["frame"]), float(rec["timestamp_s"]), palm["status"], T, statuses,
-                conf, px, cam, ang, rec.get("truth", {}), rec.get("timings_ms", {}))
+        return (
+            int(rec["frame"]),
+            float(rec["timestamp_s"]),
+            palm["status"],
+            T,
+            statuses,
+            conf,
+            px,
+            cam,
+            ang,
+            rec.get("truth", {}),
+            rec.get("timings_ms", {}),
+        )
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{where}: missing or malformed field ({exc})") from None
 
@@ -233,11 +258,16 @@ def stream_from_records(records: Sequence[dict[str, Any]]) -> PoseStream:
 def hand_pose_record(pose: Any) -> dict[str, Any]:
     """The stream object for a :class:`imageglove.pipeline.HandPose`."""
     return pose_record(
-        frame_index=pose.frame_index, timestamp_s=pose.timestamp_s,
-        palm_status=pose.palm_status.value, T_camera_palm=pose.T_camera_palm,
+        frame_index=pose.frame_index,
+        timestamp_s=pose.timestamp_s,
+        palm_status=pose.palm_status.value,
+        T_camera_palm=pose.T_camera_palm,
         digit_statuses=[d.status.value for d in pose.digits],
         confidences=[d.confidence for d in pose.digits],
         tips_px=np.stack([d.tip_px for d in pose.digits]),
         tips_camera=np.stack([d.tip_camera for d in pose.digits]),
-        angles_rad=pose.angles_rad(), marker_error_px=pose.marker_error_px,
-        palm_source=pose.palm_source, timings_ms=pose.timings_ms)
+        angles_rad=pose.angles_rad(),
+        marker_error_px=pose.marker_error_px,
+        palm_source=pose.palm_source,
+        timings_ms=pose.timings_ms,
+    )

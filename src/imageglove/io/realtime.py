@@ -87,34 +87,74 @@ class ReplayCamera:
         The recording is missing, unreadable or holds no frame; an option is out of range.
     """
 
-    def __init__(self, source: str | Path, *, fps: float = 30.0, speed: float = 1.0,
-                 loop: bool = False, clock: Callable[[], float] = time.perf_counter,
-                 sleep: Callable[[float], object] | None = None) -> None:
+    def __init__(
+        self,
+        source: str | Path,
+        *,
+        fps: float = 30.0,
+        speed: float = 1.0,
+        loop: bool = False,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], object] | None = None,
+    ) -> None:
         path = Path(source)
-        self._setup(lambda: iter_frames(path, fps=fps), name=f"replay of {path}", fps=fps,
-                    speed=speed, loop=loop, clock=clock, sleep=sleep)
+        self._setup(
+            lambda: iter_frames(path, fps=fps),
+            name=f"replay of {path}",
+            fps=fps,
+            speed=speed,
+            loop=loop,
+            clock=clock,
+            sleep=sleep,
+        )
 
     @classmethod
-    def from_images(cls, images: Sequence[np.ndarray], *, fps: float, speed: float = 1.0,
-                    loop: bool = False, clock: Callable[[], float] = time.perf_counter,
-                    sleep: Callable[[float], object] | None = None) -> ReplayCamera:
+    def from_images(
+        cls,
+        images: Sequence[np.ndarray],
+        *,
+        fps: float,
+        speed: float = 1.0,
+        loop: bool = False,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], object] | None = None,
+    ) -> ReplayCamera:
         """Replay in-memory BGR images, ``(H, W, 3) uint8`` each, with timestamps
         ``index / fps`` (for tests and benchmarks)."""
         for k, image in enumerate(images):
-            if not (isinstance(image, np.ndarray) and image.dtype == np.uint8
-                    and image.ndim == 3 and image.shape[2] == 3):
+            if not (
+                isinstance(image, np.ndarray)
+                and image.dtype == np.uint8
+                and image.ndim == 3
+                and image.shape[2] == 3
+            ):
                 raise InputError(f"image {k} is not a BGR (H, W, 3) uint8 array")
         if not (math.isfinite(fps) and fps > 0):
             raise InputError(f"--fps must be positive, got {fps}")
         frames = [Frame(k, k / fps, image) for k, image in enumerate(images)]
         camera = cls.__new__(cls)
-        camera._setup(lambda: frames, name=f"replay of {len(frames)} images", fps=fps,
-                      speed=speed, loop=loop, clock=clock, sleep=sleep)
+        camera._setup(
+            lambda: frames,
+            name=f"replay of {len(frames)} images",
+            fps=fps,
+            speed=speed,
+            loop=loop,
+            clock=clock,
+            sleep=sleep,
+        )
         return camera
 
-    def _setup(self, open_frames: Callable[[], Iterable[Frame]], *, name: str, fps: float,
-               speed: float, loop: bool, clock: Callable[[], float],
-               sleep: Callable[[float], object] | None) -> None:
+    def _setup(
+        self,
+        open_frames: Callable[[], Iterable[Frame]],
+        *,
+        name: str,
+        fps: float,
+        speed: float,
+        loop: bool,
+        clock: Callable[[], float],
+        sleep: Callable[[float], object] | None,
+    ) -> None:
         if not (math.isfinite(speed) and speed > 0):
             raise InputError(f"replay speed must be positive, got {speed}")
         if not (math.isfinite(fps) and fps > 0):
@@ -253,8 +293,10 @@ class GrabberStats:
     def describe(self) -> str:
         """One line, e.g. ``"312 frames captured at 30.0 fps, 250 processed, 62 dropped"``."""
         rate = f" at {self.capture_fps:.1f} fps" if math.isfinite(self.capture_fps) else ""
-        text = (f"{self.captured} frames captured{rate}, {self.delivered} processed, "
-                f"{self.dropped} dropped (stale)")
+        text = (
+            f"{self.captured} frames captured{rate}, {self.delivered} processed, "
+            f"{self.dropped} dropped (stale)"
+        )
         if self.reconnects:
             text += f", {self.reconnects} reconnect{'s' if self.reconnects > 1 else ''}"
         return text
@@ -285,10 +327,15 @@ class LatestFrameGrabber:
         ``time.perf_counter`` unless testing.
     """
 
-    def __init__(self, camera: Camera, *, reconnect: bool = False,
-                 reconnect_timeout_s: float = RECONNECT_TIMEOUT_S,
-                 stall_timeout_s: float = STALL_TIMEOUT_S,
-                 clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(
+        self,
+        camera: Camera,
+        *,
+        reconnect: bool = False,
+        reconnect_timeout_s: float = RECONNECT_TIMEOUT_S,
+        stall_timeout_s: float = STALL_TIMEOUT_S,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         if not reconnect_timeout_s > 0:
             raise InputError(f"reconnect timeout must be positive, got {reconnect_timeout_s}")
         if not stall_timeout_s > 0:
@@ -308,8 +355,7 @@ class LatestFrameGrabber:
         self._dropped = 0
         self._reconnects = 0
         self._arrivals: deque[float] = deque(maxlen=FPS_WINDOW)
-        self._thread = threading.Thread(target=self._run, name=f"grab {camera.name}",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"grab {camera.name}", daemon=True)
         self._thread.start()
 
     # -- the grab thread -------------------------------------------------------------
@@ -350,15 +396,15 @@ class LatestFrameGrabber:
             if now - last_ok < self.stall_timeout_s:
                 self._stop.wait(RETRY_INTERVAL_S)
                 continue
-            stopped = (f"{cam.name} stopped sending frames after {self._captured} frames "
-                       f"(unplugged?)")
+            stopped = (
+                f"{cam.name} stopped sending frames after {self._captured} frames (unplugged?)"
+            )
             if not self.reconnect:
                 return f"{stopped}; pass --reconnect to wait for it"
             if not self._reopen():
                 if self._stop.is_set():
                     return None
-                return (f"{stopped} and did not come back within "
-                        f"{self.reconnect_timeout_s:g} s")
+                return f"{stopped} and did not come back within {self.reconnect_timeout_s:g} s"
             last_ok = self._clock()
         return None
 
@@ -417,8 +463,9 @@ class LatestFrameGrabber:
             a = self._arrivals
             span = a[-1] - a[0] if len(a) > 1 else 0.0
             fps = (len(a) - 1) / span if span > 0 else math.nan
-            return GrabberStats(self._captured, self._delivered, self._dropped,
-                                self._reconnects, fps)
+            return GrabberStats(
+                self._captured, self._delivered, self._dropped, self._reconnects, fps
+            )
 
     def close(self, *, join_timeout_s: float = 5.0) -> None:
         """Stop the thread and wait for it (idempotent).

@@ -24,16 +24,32 @@ from imageglove.io.posestream import PoseStream, stream_from_records
 
 
 def _digit_columns(name: str) -> list[str]:
-    return [f"{name}_status", f"{name}_confidence", f"{name}_tip_u_px", f"{name}_tip_v_px",
-            f"{name}_tip_x_mm", f"{name}_tip_y_mm", f"{name}_tip_z_mm",
-            *(f"{name}_{j}_deg" for j in JOINT_NAMES[name])]
+    return [
+        f"{name}_status",
+        f"{name}_confidence",
+        f"{name}_tip_u_px",
+        f"{name}_tip_v_px",
+        f"{name}_tip_x_mm",
+        f"{name}_tip_y_mm",
+        f"{name}_tip_z_mm",
+        *(f"{name}_{j}_deg" for j in JOINT_NAMES[name]),
+    ]
 
 
 #: The header row, in order.
 COLUMNS: tuple[str, ...] = (
-    "frame", "timestamp_s", "palm_status", "palm_source", "palm_marker_error_px",
-    "palm_x_mm", "palm_y_mm", "palm_z_mm",
-    "palm_quat_x", "palm_quat_y", "palm_quat_z", "palm_quat_w",
+    "frame",
+    "timestamp_s",
+    "palm_status",
+    "palm_source",
+    "palm_marker_error_px",
+    "palm_x_mm",
+    "palm_y_mm",
+    "palm_z_mm",
+    "palm_quat_x",
+    "palm_quat_y",
+    "palm_quat_z",
+    "palm_quat_w",
     *(c for name in DIGITS for c in _digit_columns(name)),
 )
 
@@ -55,15 +71,23 @@ def _row(stream: PoseStream, i: int, source: Any, marker_error_px: Any) -> list[
         palm = [_num(v, 4) for v in T[:3, 3]] + [_num(v, 8) for v in quat_xyzw]
     else:
         palm = [""] * 7
-    row = [str(int(stream.frames[i])), _num(stream.timestamps_s[i], 6),
-           str(stream.palm_status[i]), "" if source is None else str(source),
-           _num(marker_error_px, 4), *palm]
+    row = [
+        str(int(stream.frames[i])),
+        _num(stream.timestamps_s[i], 6),
+        str(stream.palm_status[i]),
+        "" if source is None else str(source),
+        _num(marker_error_px, 4),
+        *palm,
+    ]
     deg = np.degrees(stream.angles_rad[i])
     for k in range(len(DIGITS)):
-        row += [str(stream.digit_status[i, k]), _num(stream.confidence[i, k], 4),
-                *(_num(v, 3) for v in stream.tips_px[i, k]),
-                *(_num(v, 3) for v in stream.tips_camera[i, k]),
-                *(_num(v, 6) for v in deg[k])]
+        row += [
+            str(stream.digit_status[i, k]),
+            _num(stream.confidence[i, k], 4),
+            *(_num(v, 3) for v in stream.tips_px[i, k]),
+            *(_num(v, 3) for v in stream.tips_camera[i, k]),
+            *(_num(v, 6) for v in deg[k]),
+        ]
     return row
 
 

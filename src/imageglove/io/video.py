@@ -15,8 +15,9 @@ class VideoSink:
 
     def __init__(self, path: str | Path, *, fps: float, size: tuple[int, int]) -> None:
         self.path = Path(path)
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter.fourcc(*"mp4v"),
-                                       float(fps), size)
+        self._writer = cv2.VideoWriter(
+            str(self.path), cv2.VideoWriter.fourcc(*"mp4v"), float(fps), size
+        )
         if not self._writer.isOpened():
             raise InputError(f"{self.path}: cannot write a video here (check the folder)")
         self.size = size

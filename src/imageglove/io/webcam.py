@@ -32,8 +32,10 @@ CaptureFactory = Callable[[Any, int], Any]
 
 _DEV_VIDEO = re.compile(r"/dev/video(\d+)")
 
-_WHAT_TO_DO = ("check the cable, close other programs using the camera, or pass a video "
-               "file or image folder instead")
+_WHAT_TO_DO = (
+    "check the cable, close other programs using the camera, or pass a video "
+    "file or image folder instead"
+)
 
 
 @dataclass(frozen=True)
@@ -65,8 +67,9 @@ class WebcamRequest:
         if isinstance(self.device, int) and self.device < 0:
             raise InputError(f"camera index must be 0 or more, got {self.device}")
         if isinstance(self.device, str) and not self.device.strip():
-            raise InputError("camera device is empty; give an index such as 0 or a path "
-                             "such as /dev/video0")
+            raise InputError(
+                "camera device is empty; give an index such as 0 or a path such as /dev/video0"
+            )
         if (self.width is None) != (self.height is None):
             raise InputError("give both a camera width and height, or neither")
         for label, value in (("width", self.width), ("height", self.height)):
@@ -122,16 +125,18 @@ def parse_device(text: str) -> int | str:
     """
     s = text.strip()
     if not s:
-        raise InputError("camera device is empty; give an index such as 0 or a path such as "
-                         "/dev/video0")
+        raise InputError(
+            "camera device is empty; give an index such as 0 or a path such as /dev/video0"
+        )
     if s.isdigit():
         return int(s)
     try:
         float(s)
     except ValueError:
         return s
-    raise InputError(f"camera {text!r} is not an index; give 0, 1, ... or a device path such "
-                     f"as /dev/video0")
+    raise InputError(
+        f"camera {text!r} is not an index; give 0, 1, ... or a device path such as /dev/video0"
+    )
 
 
 def camera_name(device: int | str) -> str:
@@ -173,8 +178,14 @@ def _quiet_opencv() -> Iterator[None]:
 
 
 def _is_colour(image: Any) -> bool:
-    return (isinstance(image, np.ndarray) and image.dtype == np.uint8 and image.ndim == 3
-            and image.shape[2] == 3 and image.shape[0] > 0 and image.shape[1] > 0)
+    return (
+        isinstance(image, np.ndarray)
+        and image.dtype == np.uint8
+        and image.ndim == 3
+        and image.shape[2] == 3
+        and image.shape[0] > 0
+        and image.shape[1] > 0
+    )
 
 
 class Webcam:
@@ -193,8 +204,13 @@ class Webcam:
         Frames refused for a wrong shape or dtype (a driver hiccup).
     """
 
-    def __init__(self, request: WebcamRequest, *, capture_factory: CaptureFactory,
-                 first_frame_timeout_s: float) -> None:
+    def __init__(
+        self,
+        request: WebcamRequest,
+        *,
+        capture_factory: CaptureFactory,
+        first_frame_timeout_s: float,
+    ) -> None:
         self.request = request
         self.name = camera_name(request.device)
         self.bad_frames = 0
@@ -233,10 +249,12 @@ class Webcam:
                 image, t = self._first_frame(cap)
                 fps = float(cap.get(cv2.CAP_PROP_FPS))
                 granted = GrantedFormat(
-                    width=int(image.shape[1]), height=int(image.shape[0]),
+                    width=int(image.shape[1]),
+                    height=int(image.shape[0]),
                     fps=fps if math.isfinite(fps) and fps > 0 else None,
                     fourcc=decode_fourcc(float(cap.get(cv2.CAP_PROP_FOURCC))),
-                    backend=str(cap.getBackendName()))
+                    backend=str(cap.getBackendName()),
+                )
             except BaseException:
                 cap.release()
                 raise
@@ -247,8 +265,7 @@ class Webcam:
     def _cannot_open(self) -> str:
         device = self.request.device
         if isinstance(device, str) and device.startswith("/dev/") and not os.path.exists(device):
-            return (f"{self.name}: no such device (ls /dev/video* lists the cameras); "
-                    f"{_WHAT_TO_DO}")
+            return f"{self.name}: no such device (ls /dev/video* lists the cameras); {_WHAT_TO_DO}"
         return f"{self.name}: cannot open it; {_WHAT_TO_DO}"
 
     def _first_frame(self, cap: Any) -> tuple[np.ndarray, float]:
@@ -263,13 +280,19 @@ class Webcam:
                 raise InputError(
                     f"{self.name} opens but gives no frame within "
                     f"{self._first_frame_timeout_s:g} s; close other programs using it, "
-                    f"try another camera, or pass a video file or image folder instead")
+                    f"try another camera, or pass a video file or image folder instead"
+                )
             time.sleep(0.01)
         if not _is_colour(image):
-            got = (f"shape {tuple(image.shape)} {image.dtype}" if isinstance(image, np.ndarray)
-                   else type(image).__name__)
-            raise InputError(f"{self.name} gives frames of {got}, not colour (H, W, 3) uint8; "
-                             f"pick another camera or pass a video file instead")
+            got = (
+                f"shape {tuple(image.shape)} {image.dtype}"
+                if isinstance(image, np.ndarray)
+                else type(image).__name__
+            )
+            raise InputError(
+                f"{self.name} gives frames of {got}, not colour (H, W, 3) uint8; "
+                f"pick another camera or pass a video file instead"
+            )
         return image, t
 
     def read(self) -> tuple[bool, np.ndarray | None, float]:
@@ -293,8 +316,7 @@ class Webcam:
         t = time.perf_counter() - self.origin_s
         if not ok or image is None:
             return False, None, t
-        if not (_is_colour(image) and image.shape[:2] == (self.granted.height,
-                                                          self.granted.width)):
+        if not (_is_colour(image) and image.shape[:2] == (self.granted.height, self.granted.width)):
             self.bad_frames += 1
             return False, None, t
         return True, image, t
@@ -315,8 +337,10 @@ class Webcam:
     def describe(self) -> str:
         """One line: ``"camera 0 (V4L2): asked 1280x720 @ 60 fps MJPG, got 640x480 @ 30 fps
         YUYV"``."""
-        return (f"{self.name} ({self.granted.backend}): asked {self.request.describe()}, "
-                f"got {self.granted.describe()}")
+        return (
+            f"{self.name} ({self.granted.backend}): asked {self.request.describe()}, "
+            f"got {self.granted.describe()}"
+        )
 
     def close(self) -> None:
         """Release the device (idempotent)."""
@@ -332,9 +356,12 @@ class Webcam:
         self.close()
 
 
-def open_webcam(request: WebcamRequest, *,
-                capture_factory: CaptureFactory = cv2.VideoCapture,
-                first_frame_timeout_s: float = FIRST_FRAME_TIMEOUT_S) -> Webcam:
+def open_webcam(
+    request: WebcamRequest,
+    *,
+    capture_factory: CaptureFactory = cv2.VideoCapture,
+    first_frame_timeout_s: float = FIRST_FRAME_TIMEOUT_S,
+) -> Webcam:
     """Open a camera, request its format and check that it delivers a colour frame.
 
     The pixel format (MJPG) is set before the size and rate, then the buffer size; what the
@@ -353,5 +380,6 @@ def open_webcam(request: WebcamRequest, *,
     InputError
         The camera cannot be opened, gives no frame, or gives frames that are not colour.
     """
-    return Webcam(request, capture_factory=capture_factory,
-                  first_frame_timeout_s=first_frame_timeout_s)
+    return Webcam(
+        request, capture_factory=capture_factory, first_frame_timeout_s=first_frame_timeout_s
+    )

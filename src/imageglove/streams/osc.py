@@ -70,21 +70,22 @@ def _type_tag(arg: Any) -> str:
         return "f"
     if isinstance(arg, str):
         return "s"
-    raise ValueError(f"cannot send {type(arg).__name__} {arg!r} as an OSC argument "
-                     "(int, float or str)")
+    raise ValueError(
+        f"cannot send {type(arg).__name__} {arg!r} as an OSC argument (int, float or str)"
+    )
 
 
 @functools.lru_cache(maxsize=256)
-def _layout(address: str, types: str) -> tuple[bytes, tuple[struct.Struct | None, ...],
-                                              tuple[int, ...]]:
+def _layout(
+    address: str, types: str
+) -> tuple[bytes, tuple[struct.Struct | None, ...], tuple[int, ...]]:
     """A message's fixed head (address and type tags) and how to pack its arguments: one
     Struct per run of numeric tags (None for a string), with the run's length."""
     if not address.startswith("/"):
         raise ValueError(f"an OSC address starts with '/': {address!r}")
     bad = set(types) - set("ifs")
     if bad:
-        raise ValueError(f"{address}: type tag(s) {''.join(sorted(bad))!r} not supported "
-                         "(i, f, s)")
+        raise ValueError(f"{address}: type tag(s) {''.join(sorted(bad))!r} not supported (i, f, s)")
     runs: list[struct.Struct | None] = []
     counts: list[int] = []
     i = 0
@@ -94,14 +95,13 @@ def _layout(address: str, types: str) -> tuple[bytes, tuple[struct.Struct | None
             runs += [None] * n
             counts += [1] * n
         else:
-            runs.append(struct.Struct(">" + types[i:i + n]))
+            runs.append(struct.Struct(">" + types[i : i + n]))
             counts.append(n)
         i += n
     return osc_string(address) + osc_string("," + types), tuple(runs), tuple(counts)
 
 
-def encode_message(address: str, args: Sequence[OscArg] = (), *,
-                   types: str | None = None) -> bytes:
+def encode_message(address: str, args: Sequence[OscArg] = (), *, types: str | None = None) -> bytes:
     """One OSC message: address pattern, type tag string, arguments.
 
     Parameters
@@ -129,7 +129,7 @@ def encode_message(address: str, args: Sequence[OscArg] = (), *,
             if run is None:
                 parts.append(osc_string(str(args[k])))
             else:
-                parts.append(run.pack(*args[k:k + n]))
+                parts.append(run.pack(*args[k : k + n]))
             k += n
     except (struct.error, OverflowError, TypeError) as exc:
         raise ValueError(f"{address}: argument out of range for its type ({exc})") from None
@@ -151,8 +151,12 @@ def encode_bundle(elements: Sequence[bytes], *, timetag: int = TIMETAG_IMMEDIATE
     return b"".join(parts)
 
 
-def pack_bundles(elements: Sequence[bytes], *, max_bytes: int = MAX_DATAGRAM_BYTES,
-                 timetag: int = TIMETAG_IMMEDIATE) -> list[bytes]:
+def pack_bundles(
+    elements: Sequence[bytes],
+    *,
+    max_bytes: int = MAX_DATAGRAM_BYTES,
+    timetag: int = TIMETAG_IMMEDIATE,
+) -> list[bytes]:
     """The elements, in order, as few bundles as keep each within ``max_bytes``.
 
     Usually one. An element that cannot fit a bundle on its own raises ValueError.
@@ -164,8 +168,9 @@ def pack_bundles(elements: Sequence[bytes], *, max_bytes: int = MAX_DATAGRAM_BYT
     for e in elements:
         need = _SIZE.size + len(e)
         if overhead + need > max_bytes:
-            raise ValueError(f"an OSC message of {len(e)} bytes cannot fit a "
-                             f"{max_bytes}-byte datagram")
+            raise ValueError(
+                f"an OSC message of {len(e)} bytes cannot fit a {max_bytes}-byte datagram"
+            )
         if size + need > max_bytes:
             out.append(encode_bundle(group, timetag=timetag))
             group, size = [], overhead
@@ -181,8 +186,9 @@ def pack_bundles(elements: Sequence[bytes], *, max_bytes: int = MAX_DATAGRAM_BYT
 _HOST_PORT = re.compile(r"^(?:\[(?P<v6>[^\]]+)\]|(?P<host>[^:\[\]]*))(?::(?P<port>[^:]*))?$")
 
 
-def parse_host_port(text: str, *, default_port: int | None = None,
-                    flag: str = "address") -> tuple[str, int]:
+def parse_host_port(
+    text: str, *, default_port: int | None = None, flag: str = "address"
+) -> tuple[str, int]:
     """``"HOST:PORT"`` as ``(host, port)``.
 
     Also accepted: ``"PORT"`` alone (host 127.0.0.1), ``"[v6-address]:PORT"``, and
@@ -209,8 +215,9 @@ def parse_host_port(text: str, *, default_port: int | None = None,
                 raise InputError(f"{flag}: {text!r} has no port; give HOST:PORT ({example})")
             port_text = str(default_port)
     if not port_text.isdigit() or not 1 <= int(port_text) <= 65535:
-        raise InputError(f"{flag}: port {port_text!r} in {text!r} is not a number from 1 to "
-                         f"65535 ({example})")
+        raise InputError(
+            f"{flag}: port {port_text!r} in {text!r} is not a number from 1 to 65535 ({example})"
+        )
     return host, int(port_text)
 
 
@@ -231,16 +238,19 @@ class UdpSender:
         The host cannot be resolved, or no socket can be opened toward it.
     """
 
-    def __init__(self, host: str, port: int, *, max_datagram_bytes: int = MAX_DATAGRAM_BYTES
-                 ) -> None:
+    def __init__(
+        self, host: str, port: int, *, max_datagram_bytes: int = MAX_DATAGRAM_BYTES
+    ) -> None:
         self.host, self.port = host, int(port)
         self.max_datagram_bytes = int(max_datagram_bytes)
         try:
             infos = socket.getaddrinfo(host, self.port, type=socket.SOCK_DGRAM)
         except (socket.gaierror, UnicodeError) as exc:
             reason = getattr(exc, "strerror", None) or str(exc)
-            raise InputError(f"{host}: cannot resolve this host ({reason}); give a name "
-                             "or an IP address such as 127.0.0.1") from None
+            raise InputError(
+                f"{host}: cannot resolve this host ({reason}); give a name "
+                "or an IP address such as 127.0.0.1"
+            ) from None
         family, kind, proto, _, address = infos[0]
         sock = socket.socket(family, kind, proto)
         try:
@@ -272,9 +282,13 @@ class UdpSender:
         datagrams = pack_bundles(elements, max_bytes=self.max_datagram_bytes)
         if len(datagrams) > 1 and not self._warned_split:
             self._warned_split = True
-            log.warning("%s:%d: a frame's OSC bundle exceeds %d bytes; sending it as %d "
-                        "bundles", self.host, self.port, self.max_datagram_bytes,
-                        len(datagrams))
+            log.warning(
+                "%s:%d: a frame's OSC bundle exceeds %d bytes; sending it as %d bundles",
+                self.host,
+                self.port,
+                self.max_datagram_bytes,
+                len(datagrams),
+            )
         ok = True
         for d in datagrams:
             ok = self.send(d) and ok
@@ -321,20 +335,24 @@ def quat_xyzw(R: np.ndarray) -> np.ndarray:
     two_q = np.sqrt(np.maximum(d[np.arange(k.size), k], 1e-300))  # 2·|q_k|
     a, b, c = r21 - r12, r02 - r20, r10 - r01  # 4·w·(x, y, z)
     e, f, g = r01 + r10, r02 + r20, r12 + r21  # 4·(xy, xz, yz)
-    cand = np.stack([
-        np.stack([two_q * two_q, e, f, a], -1),  # scaled by 4x: (4x², 4xy, 4xz, 4xw)
-        np.stack([e, two_q * two_q, g, b], -1),
-        np.stack([f, g, two_q * two_q, c], -1),
-        np.stack([a, b, c, two_q * two_q], -1),
-    ], axis=1)
+    cand = np.stack(
+        [
+            np.stack([two_q * two_q, e, f, a], -1),  # scaled by 4x: (4x², 4xy, 4xz, 4xw)
+            np.stack([e, two_q * two_q, g, b], -1),
+            np.stack([f, g, two_q * two_q, c], -1),
+            np.stack([a, b, c, two_q * two_q], -1),
+        ],
+        axis=1,
+    )
     q = cand[np.arange(k.size), k]
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     q[q[:, 3] < 0] *= -1.0
     return q.reshape(shape + (4,))
 
 
-def palm_pose(T_camera_palm: Any) -> tuple[tuple[float, float, float],
-                                          tuple[float, float, float, float]]:
+def palm_pose(
+    T_camera_palm: Any,
+) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
     """Position (mm) and rotation quaternion (x, y, z, w, ``w >= 0``) of ``T_camera_palm``
     (4×4 nested lists or array; None gives zeros and the identity)."""
     if T_camera_palm is None:
@@ -344,20 +362,24 @@ def palm_pose(T_camera_palm: Any) -> tuple[tuple[float, float, float],
         return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
     q = quat_xyzw(T[:3, :3])
     t = T[:3, 3]
-    return ((float(t[0]), float(t[1]), float(t[2])),
-            (float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+    return (
+        (float(t[0]), float(t[1]), float(t[2])),
+        (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+    )
 
 
 def osc_messages(record: dict[str, Any]) -> list[bytes]:
     """The ``--osc`` messages of one frame, from its pose-stream record, in bundle order:
     ``frame``, ``palm``, the five digits, ``angles`` (docs/streams.md gives each one)."""
     p = OSC_PREFIX
-    msgs = [encode_message(f"{p}/frame", (int(record["frame"]),
-                                          _finite(record["timestamp_s"])), types="if")]
+    msgs = [
+        encode_message(
+            f"{p}/frame", (int(record["frame"]), _finite(record["timestamp_s"])), types="if"
+        )
+    ]
     palm = record["palm"]
     pos, quat = palm_pose(palm["T_camera_palm"])
-    msgs.append(encode_message(f"{p}/palm", (str(palm["status"]), *pos, *quat),
-                               types="sfffffff"))
+    msgs.append(encode_message(f"{p}/palm", (str(palm["status"]), *pos, *quat), types="sfffffff"))
     all_angles: list[float] = []
     for name in DIGITS:
         d = record["digits"][name]
@@ -365,10 +387,13 @@ def osc_messages(record: dict[str, Any]) -> list[bytes]:
         joints = d["joints_deg"]
         angles = [_finite(joints[j]) for j in JOINT_NAMES[name]]
         all_angles += angles
-        msgs.append(encode_message(
-            f"{p}/{name}",
-            (str(d["status"]), _finite(d["confidence"]), *(_finite(v) for v in tip), *angles),
-            types="sffffffff"))
+        msgs.append(
+            encode_message(
+                f"{p}/{name}",
+                (str(d["status"]), _finite(d["confidence"]), *(_finite(v) for v in tip), *angles),
+                types="sffffffff",
+            )
+        )
     msgs.append(encode_message(f"{p}/angles", all_angles, types="f" * len(all_angles)))
     return msgs
 
@@ -392,8 +417,9 @@ class OscSink:
         The host cannot be resolved.
     """
 
-    def __init__(self, host: str, port: int, *,
-                 max_datagram_bytes: int = MAX_DATAGRAM_BYTES) -> None:
+    def __init__(
+        self, host: str, port: int, *, max_datagram_bytes: int = MAX_DATAGRAM_BYTES
+    ) -> None:
         self.stats = SinkStats(f"osc {host}:{port}")
         self._udp = UdpSender(host, port, max_datagram_bytes=max_datagram_bytes)
 

@@ -49,8 +49,13 @@ VMC_PORT = 39539
 #: Distal the distal phalanx (IP) — VRM 1.0's thumbMetacarpal/Proximal/Distal.
 SEGMENTS: tuple[str, str, str] = ("Proximal", "Intermediate", "Distal")
 
-_UNITY_DIGIT = {"thumb": "Thumb", "index": "Index", "middle": "Middle", "ring": "Ring",
-                "little": "Little"}
+_UNITY_DIGIT = {
+    "thumb": "Thumb",
+    "index": "Index",
+    "middle": "Middle",
+    "ring": "Ring",
+    "little": "Little",
+}
 
 #: Unity's numbers from the right-handed ``rh`` frame and back (its own inverse, det −1).
 M_UNITY_RH = np.diag([1.0, 1.0, -1.0])
@@ -71,9 +76,7 @@ def U_unity_palm(handedness: Handedness) -> np.ndarray:
     +X for a right hand and −X for a left one, palmar (palm +z) to −Y.
     """
     r = 1.0 if handedness == "right" else -1.0
-    return np.array([[0.0, r, 0.0],
-                     [0.0, 0.0, -1.0],
-                     [r, 0.0, 0.0]])
+    return np.array([[0.0, r, 0.0], [0.0, 0.0, -1.0], [r, 0.0, 0.0]])
 
 
 def R_rh_palm(handedness: Handedness) -> np.ndarray:
@@ -158,8 +161,14 @@ def vmc_hand(glove: GloveProfile) -> VmcHand:
         a.setflags(write=False)
     signs = np.array([d.abduction_sign for d in hand.digits])
     signs.setflags(write=False)
-    return VmcHand(handedness=h, names=bone_names(h), R_rh_base=R_rh_base, R_rh_rest=rest,
-                   abduction_sign=signs, positions_unity_m=pos)
+    return VmcHand(
+        handedness=h,
+        names=bone_names(h),
+        R_rh_base=R_rh_base,
+        R_rh_rest=rest,
+        abduction_sign=signs,
+        positions_unity_m=pos,
+    )
 
 
 def local_rotations_unity(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
@@ -198,8 +207,7 @@ def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[
     p = vh.positions_unity_m.reshape(15, 3).tolist()
     msgs = [encode_message("/VMC/Ext/T", (float(time_s),), types="f")]
     for name, pos, quat in zip(vh.names, p, q, strict=True):
-        msgs.append(encode_message("/VMC/Ext/Bone/Pos", (name, *pos, *quat),
-                                   types="sfffffff"))
+        msgs.append(encode_message("/VMC/Ext/Bone/Pos", (name, *pos, *quat), types="sfffffff"))
     msgs.append(encode_message("/VMC/Ext/OK", (1,), types="i"))
     return msgs
 

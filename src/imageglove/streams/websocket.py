@@ -66,8 +66,7 @@ class WebSocketSink:
         try:
             import websockets  # noqa: F401
         except ImportError:
-            raise InputError("--ws needs the websockets package: pip install websockets"
-                             ) from None
+            raise InputError("--ws needs the websockets package: pip install websockets") from None
         self.host = host
         self.stats = SinkStats("ws")
         self._clients: set[_Client] = set()
@@ -79,8 +78,9 @@ class WebSocketSink:
         self._server: Any = None  # websockets Server, set on the server thread
         self._started = threading.Event()
         self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, args=(int(port),),
-                                        name="imageglove-ws", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(int(port),), name="imageglove-ws", daemon=True
+        )
         self._thread.start()
         self._started.wait()
         if self._error is not None:
@@ -90,8 +90,9 @@ class WebSocketSink:
             exc = self._error
             if isinstance(exc, OSError) and exc.errno == errno.EADDRINUSE:
                 raise InputError(f"port {port} is in use; pick another with --ws PORT") from None
-            raise InputError(f"cannot serve WebSocket on {host}:{port} ({exc}); "
-                             f"check --host and --ws") from None
+            raise InputError(
+                f"cannot serve WebSocket on {host}:{port} ({exc}); check --host and --ws"
+            ) from None
         self.port: int = self._bound_port()
 
     def _bound_port(self) -> int:
@@ -150,8 +151,9 @@ class WebSocketSink:
         from websockets.asyncio.server import serve
 
         async def start() -> Any:
-            return await serve(self._handle, self.host, port, compression=None,
-                               close_timeout=CLOSE_TIMEOUT_S)
+            return await serve(
+                self._handle, self.host, port, compression=None, close_timeout=CLOSE_TIMEOUT_S
+            )
 
         asyncio.set_event_loop(self._loop)
         try:

@@ -5,5 +5,12 @@ from __future__ import annotations
 from imageglove.synth.motions import Motion, MotionName, make_motion
 from imageglove.synth.render import FrameTruth, GloveRenderer, RenderedFrame, SceneOptions
 
-__all__ = ["FrameTruth", "GloveRenderer", "Motion", "MotionName", "RenderedFrame",
-           "SceneOptions", "make_motion"]
+__all__ = [
+    "FrameTruth",
+    "GloveRenderer",
+    "Motion",
+    "MotionName",
+    "RenderedFrame",
+    "SceneOptions",
+    "make_motion",
+]

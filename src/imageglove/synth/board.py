@@ -26,10 +26,18 @@ INK_LEVEL = 35.0
 TEXTURE_BLUR = 0.5
 
 
-def render_board_view(board: CalibrationBoard, camera: CameraModel, T_camera_board: np.ndarray,
-                      *, rng: np.random.Generator | None = None, blur_px: float = 0.5,
-                      noise_sigma: float = 2.0, background: np.ndarray | None = None,
-                      margin_mm: float = 10.0, supersample: int = 2) -> np.ndarray:
+def render_board_view(
+    board: CalibrationBoard,
+    camera: CameraModel,
+    T_camera_board: np.ndarray,
+    *,
+    rng: np.random.Generator | None = None,
+    blur_px: float = 0.5,
+    noise_sigma: float = 2.0,
+    background: np.ndarray | None = None,
+    margin_mm: float = 10.0,
+    supersample: int = 2,
+) -> np.ndarray:
     """The grey image of ``board`` (printed on white paper) posed at ``T_camera_board``.
 
     Parameters
@@ -71,9 +79,12 @@ def render_board_view(board: CalibrationBoard, camera: CameraModel, T_camera_boa
     fine = camera.scaled(k) if k > 1 else camera
     w_mm, h_mm = board.size_mm
     # Texture resolution: at least ~2 texels per fine pixel where the board is closest.
-    depth_min = float(np.min(
-        (T[:3, :3] @ np.array([[0, w_mm, 0, w_mm], [0, 0, h_mm, h_mm], [0, 0, 0, 0]]))[2]
-        + T[2, 3]))
+    depth_min = float(
+        np.min(
+            (T[:3, :3] @ np.array([[0, w_mm, 0, w_mm], [0, 0, h_mm, h_mm], [0, 0, 0, 0]]))[2]
+            + T[2, 3]
+        )
+    )
     if depth_min <= 0:
         raise InputError("the board must be in front of the camera (positive depth)")
     texels_per_px = 2.0
@@ -103,20 +114,28 @@ def render_board_view(board: CalibrationBoard, camera: CameraModel, T_camera_boa
     map_x = np.where(valid, (bx + margin_mm) * ppm - 0.5, -1e6).astype(np.float32)
     map_y = np.where(valid, (by + margin_mm) * ppm - 0.5, -1e6).astype(np.float32)
     shape = (fine.height, fine.width)
-    img: np.ndarray = cv2.remap(texture, map_x, map_y, cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
-    paper = (valid & (bx >= -margin_mm) & (bx < w_mm + margin_mm) & (by >= -margin_mm)
-             & (by < h_mm + margin_mm)).astype(np.float32)
+    img: np.ndarray = cv2.remap(
+        texture, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0
+    )
+    paper = (
+        valid
+        & (bx >= -margin_mm)
+        & (bx < w_mm + margin_mm)
+        & (by >= -margin_mm)
+        & (by < h_mm + margin_mm)
+    ).astype(np.float32)
     bg: np.ndarray
     if background is None:
         bg = np.full(shape, 110.0, dtype=np.float32)
     else:
         bg_in = np.asarray(background)
         if bg_in.shape != (camera.height, camera.width):
-            raise InputError(f"background must be {camera.height}x{camera.width} grey, got "
-                             f"shape {bg_in.shape}")
-        bg = cv2.resize(bg_in.astype(np.float32), (fine.width, fine.height),
-                        interpolation=cv2.INTER_NEAREST)
+            raise InputError(
+                f"background must be {camera.height}x{camera.width} grey, got shape {bg_in.shape}"
+            )
+        bg = cv2.resize(
+            bg_in.astype(np.float32), (fine.width, fine.height), interpolation=cv2.INTER_NEAREST
+        )
     img = img + (1.0 - paper) * bg
     if k > 1:
         img = img.reshape(camera.height, k, camera.width, k).mean(axis=(1, 3))
@@ -137,16 +156,20 @@ def _normalized_grid(camera: CameraModel, step: int = 4) -> tuple[np.ndarray, np
     h, w = camera.height, camera.width
     rows, cols = np.arange(h, dtype=np.float64), np.arange(w, dtype=np.float64)
     if not camera.has_distortion:
-        return (np.broadcast_to((cols - camera.cx) / camera.fx, (h, w)),
-                np.broadcast_to(((rows - camera.cy) / camera.fy)[:, None], (h, w)))
+        return (
+            np.broadcast_to((cols - camera.cx) / camera.fx, (h, w)),
+            np.broadcast_to(((rows - camera.cy) / camera.fy)[:, None], (h, w)),
+        )
     # Nodes span three steps beyond the image, away from the spline's boundary effects.
     nu = np.arange(-3 * step, w + 4 * step, step, dtype=np.float64)
     nv = np.arange(-3 * step, h + 4 * step, step, dtype=np.float64)
     gu, gv = np.meshgrid(nu, nv)
     nodes = camera.normalized(np.column_stack((gu.ravel(), gv.ravel())))
     nodes = nodes.reshape(len(nv), len(nu), 2)
-    xn, yn = (interpolate.RectBivariateSpline(nv, nu, nodes[..., c], kx=3, ky=3, s=0)(rows, cols)
-              for c in range(2))
+    xn, yn = (
+        interpolate.RectBivariateSpline(nv, nu, nodes[..., c], kx=3, ky=3, s=0)(rows, cols)
+        for c in range(2)
+    )
     return xn, yn
 
 
@@ -157,9 +180,16 @@ def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
     return R @ Ry @ Rz
 
 
-def board_poses(board: CalibrationBoard, camera: CameraModel, rng: np.random.Generator, *,
-                count: int = 12, fill: tuple[float, float] = (0.35, 0.6),
-                max_tilt_rad: float = 0.6, margin_px: float = 12.0) -> list[np.ndarray]:
+def board_poses(
+    board: CalibrationBoard,
+    camera: CameraModel,
+    rng: np.random.Generator,
+    *,
+    count: int = 12,
+    fill: tuple[float, float] = (0.35, 0.6),
+    max_tilt_rad: float = 0.6,
+    margin_px: float = 12.0,
+) -> list[np.ndarray]:
     """Well-spread board poses, all fully in view: the board centre is placed over a grid of
     the image (corners, edges, centre), tilted up to ``max_tilt_rad`` about its x and y axes
     (alternating signs, so views differ) and turned about its normal.
@@ -196,8 +226,9 @@ def board_poses(board: CalibrationBoard, camera: CameraModel, rng: np.random.Gen
     while len(poses) < count:
         attempts += 1
         if attempts > 200 * count:
-            raise InputError("could not place the board in view; use a smaller board or a "
-                             "wider camera")
+            raise InputError(
+                "could not place the board in view; use a smaller board or a wider camera"
+            )
         frac = rng.uniform(*fill)
         # Board's larger extent is ``frac`` of the image's matching extent.
         scale_px_per_mm = frac * min(camera.width / w_mm, camera.height / h_mm)
@@ -224,8 +255,12 @@ def board_poses(board: CalibrationBoard, camera: CameraModel, rng: np.random.Gen
         if np.any(p[:, 2] <= 0):
             continue
         uv = camera.project(p)
-        inside = ((uv[:, 0] >= margin_px) & (uv[:, 0] <= camera.width - 1 - margin_px)
-                  & (uv[:, 1] >= margin_px) & (uv[:, 1] <= camera.height - 1 - margin_px))
+        inside = (
+            (uv[:, 0] >= margin_px)
+            & (uv[:, 0] <= camera.width - 1 - margin_px)
+            & (uv[:, 1] >= margin_px)
+            & (uv[:, 1] <= camera.height - 1 - margin_px)
+        )
         if not np.all(inside):
             continue
         poses.append(T)
@@ -233,9 +268,17 @@ def board_poses(board: CalibrationBoard, camera: CameraModel, rng: np.random.Gen
     return poses
 
 
-def render_board_views(board: CalibrationBoard, camera: CameraModel,
-                       poses: Sequence[np.ndarray], rng: np.random.Generator, *,
-                       blur_px: float = 0.5, noise_sigma: float = 2.0) -> list[np.ndarray]:
+def render_board_views(
+    board: CalibrationBoard,
+    camera: CameraModel,
+    poses: Sequence[np.ndarray],
+    rng: np.random.Generator,
+    *,
+    blur_px: float = 0.5,
+    noise_sigma: float = 2.0,
+) -> list[np.ndarray]:
     """``render_board_view`` for each pose, with noise from ``rng``; (H, W) uint8 each."""
-    return [render_board_view(board, camera, T, rng=rng, blur_px=blur_px,
-                              noise_sigma=noise_sigma) for T in poses]
+    return [
+        render_board_view(board, camera, T, rng=rng, blur_px=blur_px, noise_sigma=noise_sigma)
+        for T in poses
+    ]

@@ -257,8 +257,9 @@ class BVH:
         for i, j in enumerate(self.joints):
             if j.name == name:
                 return i
-        raise InputError(f"BVH: no joint named {name!r}; joints are "
-                         f"{', '.join(j.name for j in self.joints)}")
+        raise InputError(
+            f"BVH: no joint named {name!r}; joints are {', '.join(j.name for j in self.joints)}"
+        )
 
     def joint(self, name: str) -> BVHJoint:
         return self.joints[self.index(name)]
@@ -266,7 +267,7 @@ class BVH:
     def channel_values(self, name: str) -> np.ndarray:
         """(F, n) the joint's channels, in declared order."""
         j = self.joint(name)
-        return self.motion[:, j.first_channel:j.first_channel + len(j.channels)]
+        return self.motion[:, j.first_channel : j.first_channel + len(j.channels)]
 
 
 _CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -281,8 +282,9 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
         A malformed file; the message names ``where`` and the line.
     """
     lines = text.splitlines()
-    tokens: list[tuple[str, int]] = [(tok, n + 1) for n, line in enumerate(lines)
-                                     for tok in line.split()]
+    tokens: list[tuple[str, int]] = [
+        (tok, n + 1) for n, line in enumerate(lines) for tok in line.split()
+    ]
     pos = 0
 
     def fail(message: str, line: int) -> InputError:
@@ -291,8 +293,7 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
     def take(expected: str | None = None) -> tuple[str, int]:
         nonlocal pos
         if pos >= len(tokens):
-            raise fail(f"unexpected end of file (expected {expected or 'more'})",
-                       len(lines))
+            raise fail(f"unexpected end of file (expected {expected or 'more'})", len(lines))
         tok, line = tokens[pos]
         if expected is not None and tok.upper() != expected.upper():
             raise fail(f"expected {expected!r}, found {tok!r}", line)
@@ -317,8 +318,16 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
         nonlocal n_channels
         take("{")
         me = len(joints)
-        joints.append({"name": name, "parent": parent, "offset": None, "channels": (),
-                       "first": n_channels, "end": None})
+        joints.append(
+            {
+                "name": name,
+                "parent": parent,
+                "offset": None,
+                "channels": (),
+                "first": n_channels,
+                "end": None,
+            }
+        )
         while True:
             tok, line = take()
             key = tok.upper()
@@ -367,16 +376,22 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
         raise fail(f"frame time must be positive, got {frame_time}", line)
     rest = [t for t, _ in tokens[pos:]]
     if len(rest) != n_frames * n_channels:
-        raise InputError(f"{where}: MOTION declares {n_frames} frames of {n_channels} "
-                         f"channels ({n_frames * n_channels} values) but holds {len(rest)}")
+        raise InputError(
+            f"{where}: MOTION declares {n_frames} frames of {n_channels} "
+            f"channels ({n_frames * n_channels} values) but holds {len(rest)}"
+        )
     try:
         motion = np.array(rest, dtype=np.float64).reshape(n_frames, n_channels)
     except ValueError:
         raise InputError(f"{where}: MOTION holds a value that is not a number") from None
     return BVH(
-        joints=tuple(BVHJoint(j["name"], j["parent"], j["offset"], j["channels"], j["first"],
-                              j["end"]) for j in joints),
-        frame_time_s=frame_time, motion=motion)
+        joints=tuple(
+            BVHJoint(j["name"], j["parent"], j["offset"], j["channels"], j["first"], j["end"])
+            for j in joints
+        ),
+        frame_time_s=frame_time,
+        motion=motion,
+    )
 
 
 def read_bvh(path: str | Path) -> BVH:
@@ -448,8 +463,7 @@ def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("fij,fj->fi", R, np.broadcast_to(v, (R.shape[0], 3)))
 
 
-def _hinge_angle(parent_bone: np.ndarray, child_bone: np.ndarray, axis: np.ndarray
-                 ) -> np.ndarray:
+def _hinge_angle(parent_bone: np.ndarray, child_bone: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """(F,) signed angle (radians, right-handed about ``axis``) from one bone to the next,
     both projected onto the plane perpendicular to the axis; all (F, 3) in one frame."""
     a = parent_bone - _dot(parent_bone, axis)[:, None] * axis
@@ -467,8 +481,9 @@ class _ManipnetHandFrame:
 
     def to_palm(self, v: np.ndarray, radial_sign: float) -> np.ndarray:
         """(F, 3) wrist-frame directions → our palm frame (x radial for a right hand)."""
-        return np.stack([radial_sign * (v @ self.radial), v @ self.distal, v @ self.palmar],
-                        axis=-1)
+        return np.stack(
+            [radial_sign * (v @ self.radial), v @ self.distal, v @ self.palmar], axis=-1
+        )
 
 
 def _child_direction(bvh: BVH, name: str) -> np.ndarray:
@@ -496,8 +511,11 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
     InputError
         A joint ManipNet's right hand has is missing.
     """
-    needed = ("WRIST", *_THUMB_BVH,
-              *(f"{f}_{j}" for f in _FINGERS_BVH for j in ("MCP", "PIP_FE", "DIP_FE")))
+    needed = (
+        "WRIST",
+        *_THUMB_BVH,
+        *(f"{f}_{j}" for f in _FINGERS_BVH for j in ("MCP", "PIP_FE", "DIP_FE")),
+    )
     names = {j.name for j in bvh.joints}
     missing = [n for n in needed if n not in names]
     if missing:
@@ -509,12 +527,14 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
     # The palm plane through the wrist and the MCPs; palmar is where the fingers curl.
     pts = np.vstack([np.zeros(3), mcp])
     palmar = np.linalg.svd(pts - pts.mean(axis=0))[2][2]
-    middle_phalanges = [_apply(R[f"{f}_MCP"] @ R[f"{f}_PIP_FE"], bone[f"{f}_PIP_FE"])
-                        for f in _FINGERS_BVH]
+    middle_phalanges = [
+        _apply(R[f"{f}_MCP"] @ R[f"{f}_PIP_FE"], bone[f"{f}_PIP_FE"]) for f in _FINGERS_BVH
+    ]
     if np.mean([m @ palmar for m in middle_phalanges]) < 0:
         palmar = -palmar
-    pip_axes = np.concatenate([_apply(R[f"{f}_MCP"], _hinge_axis(bvh, f"{f}_PIP_FE"))
-                               for f in _FINGERS_BVH])
+    pip_axes = np.concatenate(
+        [_apply(R[f"{f}_MCP"], _hinge_axis(bvh, f"{f}_PIP_FE")) for f in _FINGERS_BVH]
+    )
     radial = pip_axes.mean(axis=0)
     radial = _unit(radial - (radial @ palmar) * palmar)
     if radial @ (mcp[0] - mcp[-1]) < 0:
@@ -525,8 +545,9 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
     hand = _ManipnetHandFrame(radial, distal, palmar)
     radial_sign = 1.0 if glove.handedness == "right" else -1.0
 
-    def flexion(parent_R: np.ndarray, name: str, parent_bone: np.ndarray,
-                toward: np.ndarray) -> np.ndarray:
+    def flexion(
+        parent_R: np.ndarray, name: str, parent_bone: np.ndarray, toward: np.ndarray
+    ) -> np.ndarray:
         """A hinge's flexion, positive when it bends the child toward ``toward`` (wrist
         frame); ``parent_R`` (F, 3, 3) the parent's frame in the wrist frame."""
         axis = _hinge_axis(bvh, name)
@@ -548,8 +569,7 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
         out[:, i, 0] = np.arctan2(along @ radial, along @ distal)
         out[:, i, 1] = np.arctan2(proximal @ palmar, _dot(proximal, along))
         out[:, i, 2] = flexion(R_mcp, f"{f}_PIP_FE", bone[f"{f}_MCP"], palmar)
-        out[:, i, 3] = flexion(R_mcp @ R[f"{f}_PIP_FE"], f"{f}_DIP_FE",
-                               bone[f"{f}_PIP_FE"], palmar)
+        out[:, i, 3] = flexion(R_mcp @ R[f"{f}_PIP_FE"], f"{f}_DIP_FE", bone[f"{f}_PIP_FE"], palmar)
 
     thumb = glove.hand.digits[0]
     R_base = thumb.T_palm_base[:3, :3]
@@ -561,8 +581,7 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
     out[:, 0, 0] = thumb.abduction_sign * np.arctan2(metacarpal[:, 1], metacarpal[:, 0])
     out[:, 0, 1] = np.arctan2(metacarpal[:, 2], np.hypot(metacarpal[:, 0], metacarpal[:, 1]))
     out[:, 0, 2] = flexion(R_cm, "THUMB_MCP_FE", bone["THUMB_CMC_AA"], toward)
-    out[:, 0, 3] = flexion(R_cm @ R["THUMB_MCP_FE"], "THUMB_IP_FE", bone["THUMB_MCP_FE"],
-                           toward)
+    out[:, 0, 3] = flexion(R_cm @ R["THUMB_MCP_FE"], "THUMB_IP_FE", bone["THUMB_MCP_FE"], toward)
     return out
 
 
@@ -581,8 +600,9 @@ def _smooth(values: np.ndarray, sigma: float) -> np.ndarray:
     kernel = np.exp(-0.5 * (x / sigma) ** 2)
     kernel /= kernel.sum()
     padded = np.pad(flat, ((half, half), (0, 0)), mode="edge")
-    out = np.stack([np.convolve(padded[:, c], kernel, mode="valid")
-                    for c in range(flat.shape[1])], axis=1)
+    out = np.stack(
+        [np.convolve(padded[:, c], kernel, mode="valid") for c in range(flat.shape[1])], axis=1
+    )
     return out.reshape(v.shape)
 
 
@@ -622,8 +642,9 @@ def _check_distance(distance_mm: float) -> None:
         raise InputError(f"distance_mm must be positive, got {distance_mm}")
 
 
-def _palm_poses(glove: GloveProfile, t: np.ndarray, distance_mm: float,
-                rng: np.random.Generator) -> np.ndarray:
+def _palm_poses(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator
+) -> np.ndarray:
     path = _tilted_path(t, distance_mm, rng, back_deg=PALM_BACK_DEG, sway_deg=PALM_SWAY_DEG)
     return path.poses(glove)
 
@@ -640,9 +661,15 @@ def _manipnet_name(path: Path) -> str:
     return f"mocap:manipnet-{stem}"
 
 
-def load_manipnet(path: str | Path, glove: GloveProfile, *, fps: float = 30.0,
-                  max_frames: int | None = None, distance_mm: float = 450.0,
-                  rng: np.random.Generator | None = None) -> MocapMotion:
+def load_manipnet(
+    path: str | Path,
+    glove: GloveProfile,
+    *,
+    fps: float = 30.0,
+    max_frames: int | None = None,
+    distance_mm: float = 450.0,
+    rng: np.random.Generator | None = None,
+) -> MocapMotion:
     """A ManipNet BVH recording as a motion of the glove (mapping: module docstring).
 
     Parameters
@@ -674,8 +701,14 @@ def load_manipnet(path: str | Path, glove: GloveProfile, *, fps: float = 30.0,
     name = _manipnet_name(p)
     t = np.arange(n) / fps
     poses = _palm_poses(glove, t, distance_mm, _default_rng(name, rng))
-    return MocapMotion(name=name, timestamps_s=t, T_camera_palm=poses, angles_rad=angles,
-                       clipped_fraction=clipped, source=str(p))
+    return MocapMotion(
+        name=name,
+        timestamps_s=t,
+        T_camera_palm=poses,
+        angles_rad=angles,
+        clipped_fraction=clipped,
+        source=str(p),
+    )
 
 
 # --------------------------------------------------------------------------- Qualisys files
@@ -698,8 +731,9 @@ class MarkerRecording:
         try:
             return self.positions_mm[:, self.marker_names.index(name)]
         except ValueError:
-            raise InputError(f"the recording has no marker {name!r}; it has "
-                             f"{', '.join(self.marker_names)}") from None
+            raise InputError(
+                f"the recording has no marker {name!r}; it has {', '.join(self.marker_names)}"
+            ) from None
 
 
 def parse_qualisys_tsv(text: str, where: str = "TSV") -> MarkerRecording:
@@ -716,8 +750,10 @@ def parse_qualisys_tsv(text: str, where: str = "TSV") -> MarkerRecording:
             break
         header[cells[0]] = [c for c in cells[1:] if c != ""]
     if start is None or "MARKER_NAMES" not in header or "FREQUENCY" not in header:
-        raise InputError(f"{where}: not a Qualisys 3D TSV export (needs FREQUENCY, "
-                         "MARKER_NAMES and a 'Frame' column line)")
+        raise InputError(
+            f"{where}: not a Qualisys 3D TSV export (needs FREQUENCY, "
+            "MARKER_NAMES and a 'Frame' column line)"
+        )
     names = tuple(header["MARKER_NAMES"])
     try:
         freq = float(header["FREQUENCY"][0])
@@ -727,12 +763,14 @@ def parse_qualisys_tsv(text: str, where: str = "TSV") -> MarkerRecording:
     while columns and columns[-1] == "":
         columns.pop()
     expected = ["Frame", "Time"] + [f"{m} {a}" for m in names for a in "XYZ"]
-    if columns[:len(expected)] != expected:
-        raise InputError(f"{where}, line {start + 1}: columns do not match MARKER_NAMES "
-                         "(expected Frame, Time, then '<marker> X/Y/Z' per marker)")
+    if columns[: len(expected)] != expected:
+        raise InputError(
+            f"{where}, line {start + 1}: columns do not match MARKER_NAMES "
+            "(expected Frame, Time, then '<marker> X/Y/Z' per marker)"
+        )
     width = len(expected)
     rows = []
-    for k, line in enumerate(lines[start + 1:], start=start + 2):
+    for k, line in enumerate(lines[start + 1 :], start=start + 2):
         if not line.strip():
             continue
         cells = line.rstrip("\r").split("\t")
@@ -775,8 +813,9 @@ def _bridge_gaps(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, lost
 
 
-def _hand_frame_points(rec: MarkerRecording, names: Sequence[str], radial_sign: float
-                       ) -> np.ndarray:
+def _hand_frame_points(
+    rec: MarkerRecording, names: Sequence[str], radial_sign: float
+) -> np.ndarray:
     """(F, len(names), 3) mm: the markers in the back-of-hand frame, axes like our palm
     frame (x radial for a right hand, y distal, z palmar)."""
     top, left, right = (rec.marker(n) for n in _HAND_MARKERS)
@@ -807,20 +846,17 @@ def _tip_markers_base(digit: DigitModel, angles: np.ndarray, standoff_mm: float)
     tip = digit.joint_points_base(angles)[..., 3, :]
     th0 = digit.abduction_sign * angles[..., 0]
     c3 = angles[..., 1] + angles[..., 2] + angles[..., 3]
-    dorsal = np.stack([np.sin(c3) * np.cos(th0), np.sin(c3) * np.sin(th0), -np.cos(c3)],
-                      axis=-1)
+    dorsal = np.stack([np.sin(c3) * np.cos(th0), np.sin(c3) * np.sin(th0), -np.cos(c3)], axis=-1)
     return tip + standoff_mm * dorsal
 
 
-def _tip_markers_palm(digit: DigitModel, angles: np.ndarray, standoff_mm: float
-                      ) -> np.ndarray:
+def _tip_markers_palm(digit: DigitModel, angles: np.ndarray, standoff_mm: float) -> np.ndarray:
     """(N, 3) mm, palm frame: :func:`_tip_markers_base` moved into the palm frame."""
     T = digit.T_palm_base
     return _tip_markers_base(digit, angles, standoff_mm) @ T[:3, :3].T + T[:3, 3]
 
 
-def _link_frames(digit: DigitModel, angles: np.ndarray, link: int
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _link_frames(digit: DigitModel, angles: np.ndarray, link: int) -> tuple[np.ndarray, np.ndarray]:
     """The frame of link ``link`` (0: joint 1 → joint 2) in the palm frame: origin (N, 3)
     at its proximal joint and rotation (N, 3, 3) with columns along the link, the flexion
     axis, and its palmar normal."""
@@ -846,9 +882,14 @@ class MiddleMarker:
         return o + R @ self.offset_mm
 
 
-def fit_digit(digit: DigitModel, goals_palm: np.ndarray, *, standoff_mm: float,
-              reference_rad: np.ndarray | None = None,
-              iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
+def fit_digit(
+    digit: DigitModel,
+    goals_palm: np.ndarray,
+    *,
+    standoff_mm: float,
+    reference_rad: np.ndarray | None = None,
+    iterations: int = 40,
+) -> tuple[np.ndarray, np.ndarray]:
     """Joint angles that put a digit's tip marker on recorded positions, every frame at once.
 
     Damped least squares (Levenberg–Marquardt) on the four joints, clipped to their limits,
@@ -882,9 +923,14 @@ def fit_digit(digit: DigitModel, goals_palm: np.ndarray, *, standoff_mm: float,
         return _tip_markers_base(digit, a, standoff_mm) @ T[:3, :3].T + T[:3, 3]
 
     def residuals(a: np.ndarray) -> np.ndarray:
-        prior = np.stack([w_c * (a[:, 1] - c.flexion1(a[:, 2])),
-                          w_c * (a[:, 3] - c.flexion3(a[:, 2])),
-                          w_a * (a[:, 0] - abd_mid)], axis=-1)
+        prior = np.stack(
+            [
+                w_c * (a[:, 1] - c.flexion1(a[:, 2])),
+                w_c * (a[:, 3] - c.flexion3(a[:, 2])),
+                w_a * (a[:, 0] - abd_mid),
+            ],
+            axis=-1,
+        )
         parts = [tip(a) - goals, prior]
         if reference_rad is not None:
             parts.append(SMOOTHING_PULL_MM_PER_RAD * (a - reference_rad))
@@ -896,11 +942,11 @@ def fit_digit(digit: DigitModel, goals_palm: np.ndarray, *, standoff_mm: float,
     m = _tip_markers_base(digit, curve, standoff_mm)
     reach_goal = np.hypot(goals_base[:, 0], goals_base[:, 1])
     reach_curve = np.hypot(m[:, 0], m[:, 1])
-    d = np.hypot(reach_goal[:, None] - reach_curve[None],
-                 goals_base[:, 2:3] - m[None, :, 2])
+    d = np.hypot(reach_goal[:, None] - reach_curve[None], goals_base[:, 2:3] - m[None, :, 2])
     a = curve[np.argmin(d, axis=1)].copy()
-    a[:, 0] = np.clip(digit.abduction_sign * np.arctan2(goals_base[:, 1], goals_base[:, 0]),
-                      lo[0], hi[0])
+    a[:, 0] = np.clip(
+        digit.abduction_sign * np.arctan2(goals_base[:, 1], goals_base[:, 0]), lo[0], hi[0]
+    )
     if reference_rad is not None:
         reference_rad = np.clip(reference_rad, lo, hi)
         a = reference_rad.copy()
@@ -910,8 +956,7 @@ def fit_digit(digit: DigitModel, goals_palm: np.ndarray, *, standoff_mm: float,
     mu = np.full(n, 1e2)
     eps = 1e-6
     for _ in range(iterations):
-        J = np.stack([(residuals(a + eps * np.eye(4)[k]) - r) / eps for k in range(4)],
-                     axis=-1)
+        J = np.stack([(residuals(a + eps * np.eye(4)[k]) - r) / eps for k in range(4)], axis=-1)
         JtJ = np.einsum("nrk,nrl->nkl", J, J)
         g = np.einsum("nrk,nr->nk", J, r)
         H = JtJ + mu[:, None, None] * np.eye(4)
@@ -925,8 +970,9 @@ def fit_digit(digit: DigitModel, goals_palm: np.ndarray, *, standoff_mm: float,
     return a, np.linalg.norm(tip(a) - goals, axis=1)
 
 
-def _thumb_shift(thumb: DigitModel, goals_palm: np.ndarray, standoff_mm: float,
-                 rounds: int = 5) -> np.ndarray:
+def _thumb_shift(
+    thumb: DigitModel, goals_palm: np.ndarray, standoff_mm: float, rounds: int = 5
+) -> np.ndarray:
     """(3,) mm, palm frame: the shift of the recorded thumb that puts its tip marker's
     trajectory inside the model thumb's reach, on average.
 
@@ -942,9 +988,15 @@ def _thumb_shift(thumb: DigitModel, goals_palm: np.ndarray, standoff_mm: float,
     return shift
 
 
-def load_hand_embodiment(path: str | Path, glove: GloveProfile, *, fps: float = 30.0,
-                         max_frames: int | None = None, distance_mm: float = 450.0,
-                         rng: np.random.Generator | None = None) -> MocapMotion:
+def load_hand_embodiment(
+    path: str | Path,
+    glove: GloveProfile,
+    *,
+    fps: float = 30.0,
+    max_frames: int | None = None,
+    distance_mm: float = 450.0,
+    rng: np.random.Generator | None = None,
+) -> MocapMotion:
     """The hand_embodiment marker recording as a motion of the glove: fingertip markers
     relative to the back of the hand, fitted with the glove's hand model (module docstring).
 
@@ -986,17 +1038,20 @@ def load_hand_embodiment(path: str | Path, glove: GloveProfile, *, fps: float = 
     open_pts = np.median(hand_pts[open_frames], axis=0)  # (10, 3)
     standoff = [d.radius_mm + MARKER_STANDOFF_MM for d in glove.hand.digits]
     open_angles = _open_angles(glove, 1)[0]
-    model_open = np.array([
-        _tip_markers_base(d, open_angles[i][None], standoff[i])[0] @ d.T_palm_base[:3, :3].T
-        + d.T_palm_base[:3, 3] for i, d in enumerate(glove.hand.digits)])
+    model_open = np.array(
+        [
+            _tip_markers_base(d, open_angles[i][None], standoff[i])[0] @ d.T_palm_base[:3, :3].T
+            + d.T_palm_base[:3, 3]
+            for i, d in enumerate(glove.hand.digits)
+        ]
+    )
     # Fingers only: the recorded thumb is not in the model's open pose (it opposes).
     s, R, t = _similarity(open_pts[1:5], model_open[1:])
 
     goals = _resample(s * hand_pts @ R.T + t, rec.frequency_hz, fps, n)
     lost_out = _resample(lost.astype(np.float64), rec.frequency_hz, fps, n) > 1e-3
 
-    thumb_shift = _thumb_shift(glove.hand.digits[0], s * hand_pts[::5, 0] @ R.T + t,
-                               standoff[0])
+    thumb_shift = _thumb_shift(glove.hand.digits[0], s * hand_pts[::5, 0] @ R.T + t, standoff[0])
     goals[:, [0, 5]] += thumb_shift
     angles = np.zeros((n, 5, 4))
     tip_res = np.zeros((n, 5))
@@ -1007,19 +1062,22 @@ def load_hand_embodiment(path: str | Path, glove: GloveProfile, *, fps: float = 
         a, _ = fit_digit(digit, goals[:, i], standoff_mm=standoff[i])
         for _ in range(2):
             reference = _smooth(a, SMOOTHING_SIGMA_FRAMES)
-            a, _ = fit_digit(digit, goals[:, i], standoff_mm=standoff[i],
-                             reference_rad=reference, iterations=20)
+            a, _ = fit_digit(
+                digit, goals[:, i], standoff_mm=standoff[i], reference_rad=reference, iterations=20
+            )
         angles[:, i] = a
-        tip_res[:, i] = np.linalg.norm(_tip_markers_palm(digit, a, standoff[i])
-                                       - goals[:, i], axis=1)
+        tip_res[:, i] = np.linalg.norm(
+            _tip_markers_palm(digit, a, standoff[i]) - goals[:, i], axis=1
+        )
         # Held out: the middle marker rides the proximal phalanx (link 0 of a finger, link
         # 1 of the thumb), fixed to it where the open hand's fit put that phalanx.
         link = 1 if digit.name == "thumb" else 0
         a_open, _ = fit_digit(digit, open_goals[i][None], standoff_mm=standoff[i])
         o_open, R_open = _link_frames(digit, a_open, link)
         marker = MiddleMarker(link, R_open[0].T @ (open_goals[5 + i] - o_open[0]))
-        middle_res[:, i] = np.linalg.norm(marker.palm(digit, angles[:, i]) - goals[:, 5 + i],
-                                          axis=1)
+        middle_res[:, i] = np.linalg.norm(
+            marker.palm(digit, angles[:, i]) - goals[:, 5 + i], axis=1
+        )
     tip_res[lost_out[:, :5]] = np.nan
     middle_res[lost_out[:, 5:]] = np.nan
     lim = glove.hand.limits_rad()
@@ -1027,16 +1085,24 @@ def load_hand_embodiment(path: str | Path, glove: GloveProfile, *, fps: float = 
     name = "mocap:hand_embodiment"
     ts = np.arange(n) / fps
     poses = _palm_poses(glove, ts, distance_mm, _default_rng(name, rng))
-    return MocapMotion(name=name, timestamps_s=ts, T_camera_palm=poses, angles_rad=angles,
-                       clipped_fraction=clipped, tip_residual_mm=tip_res,
-                       middle_residual_mm=middle_res, source=str(p))
+    return MocapMotion(
+        name=name,
+        timestamps_s=ts,
+        T_camera_palm=poses,
+        angles_rad=angles,
+        clipped_fraction=clipped,
+        tip_residual_mm=tip_res,
+        middle_residual_mm=middle_res,
+        source=str(p),
+    )
 
 
 # --------------------------------------------------------------------------- all of them
 
 
-def mocap_motions(glove: GloveProfile, *, frames: int, fps: float = 30.0,
-                  distance_mm: float = 450.0) -> list[MocapMotion]:
+def mocap_motions(
+    glove: GloveProfile, *, frames: int, fps: float = 30.0, distance_mm: float = 450.0
+) -> list[MocapMotion]:
     """Every recording in :func:`shared_mocap_dir`, ``frames`` frames each from its start:
     ``mocap:manipnet-<stem>`` per BVH file (sorted), then ``mocap:hand_embodiment``;
     ``[]`` when the folder is absent."""
@@ -1045,10 +1111,10 @@ def mocap_motions(glove: GloveProfile, *, frames: int, fps: float = 30.0,
         return []
     out: list[MocapMotion] = []
     for bvh in sorted((root / "manipnet").glob("*.bvh")):
-        out.append(load_manipnet(bvh, glove, fps=fps, max_frames=frames,
-                                 distance_mm=distance_mm))
+        out.append(load_manipnet(bvh, glove, fps=fps, max_frames=frames, distance_mm=distance_mm))
     tsv = root / "hand_embodiment" / "recording.tsv"
     if tsv.is_file():
-        out.append(load_hand_embodiment(tsv, glove, fps=fps, max_frames=frames,
-                                        distance_mm=distance_mm))
+        out.append(
+            load_hand_embodiment(tsv, glove, fps=fps, max_frames=frames, distance_mm=distance_mm)
+        )
     return out

@@ -75,8 +75,12 @@ class MotionName(str, Enum):
 
 
 #: The thesis's four experiments, in the order the bench reports them.
-THESIS_EXPERIMENTS: tuple[MotionName, ...] = (MotionName.FIST, MotionName.SCISSORS,
-                                              MotionName.OPEN, MotionName.FREE)
+THESIS_EXPERIMENTS: tuple[MotionName, ...] = (
+    MotionName.FIST,
+    MotionName.SCISSORS,
+    MotionName.OPEN,
+    MotionName.FREE,
+)
 #: The sweep's tip speed (mm/s) and the radius of its circle (mm).
 SWEEP_SPEED_MM_S = 500.0
 SWEEP_RADIUS_MM = 60.0
@@ -107,8 +111,10 @@ class Motion:
         a = np.asarray(self.angles_rad, dtype=np.float64)
         n = t.shape[0] if t.ndim == 1 else -1
         if n < 1 or T.shape != (n, 4, 4) or a.shape != (n, 5, 4):
-            raise InputError(f"Motion: expected timestamps (N,), T_camera_palm (N, 4, 4) and "
-                             f"angles (N, 5, 4); got {t.shape}, {T.shape}, {a.shape}")
+            raise InputError(
+                f"Motion: expected timestamps (N,), T_camera_palm (N, 4, 4) and "
+                f"angles (N, 5, 4); got {t.shape}, {T.shape}, {a.shape}"
+            )
         if np.any(np.diff(t) <= 0):
             raise InputError("Motion: timestamps_s must increase")
         for value in (t, T, a):
@@ -137,11 +143,17 @@ class _Options:
     distance_range_ratio: tuple[float, float] | None
 
 
-def make_motion(name: MotionName | str, glove: GloveProfile, *, n_frames: int = 90,
-                fps: float = 30.0, distance_mm: float = 450.0,
-                tilt_deg: float | None = None,
-                distance_range_ratio: tuple[float, float] | None = None,
-                rng: np.random.Generator) -> Motion:
+def make_motion(
+    name: MotionName | str,
+    glove: GloveProfile,
+    *,
+    n_frames: int = 90,
+    fps: float = 30.0,
+    distance_mm: float = 450.0,
+    tilt_deg: float | None = None,
+    distance_range_ratio: tuple[float, float] | None = None,
+    rng: np.random.Generator,
+) -> Motion:
     """Script one motion for a glove.
 
     Parameters
@@ -193,18 +205,26 @@ def make_motion(name: MotionName | str, glove: GloveProfile, *, n_frames: int = 
     if distance_range_ratio is not None:
         lo, hi = (float(v) for v in distance_range_ratio)
         if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo <= hi):
-            raise InputError(f"distance_range_ratio must be (lo, hi) with 0 < lo <= hi, "
-                             f"got {distance_range_ratio}")
+            raise InputError(
+                f"distance_range_ratio must be (lo, hi) with 0 < lo <= hi, "
+                f"got {distance_range_ratio}"
+            )
         if motion in (MotionName.STILL, MotionName.SWEEP):
-            raise InputError(f"the {motion.value} motion holds the hand at distance_mm; "
-                             f"distance_range_ratio does not apply to it")
+            raise InputError(
+                f"the {motion.value} motion holds the hand at distance_mm; "
+                f"distance_range_ratio does not apply to it"
+            )
         distance_range_ratio = (lo, hi)
     t = np.arange(int(n_frames)) / float(fps)
     opts = _Options(None if tilt_deg is None else float(tilt_deg), distance_range_ratio)
     angles, poses = _SCRIPTS[motion](glove, t, float(distance_mm), rng, opts)
     limits = glove.hand.limits_rad()
-    return Motion(name=motion, timestamps_s=t, T_camera_palm=poses,
-                  angles_rad=np.clip(angles, limits[..., 0], limits[..., 1]))
+    return Motion(
+        name=motion,
+        timestamps_s=t,
+        T_camera_palm=poses,
+        angles_rad=np.clip(angles, limits[..., 0], limits[..., 1]),
+    )
 
 
 # --------------------------------------------------------------------------- building blocks
@@ -224,8 +244,14 @@ def _gesture(u: np.ndarray, lead: float) -> np.ndarray:
     return _ease((w - 0.1) / 0.35) * _ease((0.9 - w) / 0.35)
 
 
-def _smooth_noise(rng: np.random.Generator, t: np.ndarray, shape: tuple[int, ...], *,
-                  f_lo: float = 0.12, f_hi: float = 0.45) -> np.ndarray:
+def _smooth_noise(
+    rng: np.random.Generator,
+    t: np.ndarray,
+    shape: tuple[int, ...],
+    *,
+    f_lo: float = 0.12,
+    f_hi: float = 0.45,
+) -> np.ndarray:
     """Smooth random signals in [-1, 1], shape ``(len(t),) + shape``: each a sum of three
     sinusoids of random frequency (Hz) and phase, scaled so that its largest magnitude
     over ``t`` is 1 (short motions still reach the ends of their ranges)."""
@@ -233,8 +259,7 @@ def _smooth_noise(rng: np.random.Generator, t: np.ndarray, shape: tuple[int, ...
     phase = rng.uniform(0.0, 2.0 * np.pi, (3,) + shape)
     weight = rng.uniform(0.5, 1.0, (3,) + shape)
     tt = t.reshape((1, -1) + (1,) * len(shape))
-    s = np.sum(weight[:, None] * np.sin(2.0 * np.pi * freq[:, None] * tt + phase[:, None]),
-               axis=0)
+    s = np.sum(weight[:, None] * np.sin(2.0 * np.pi * freq[:, None] * tt + phase[:, None]), axis=0)
     return s / np.maximum(np.abs(s).max(axis=0), 1e-9)
 
 
@@ -247,9 +272,11 @@ def _rotation(axis: str, angle_rad: np.ndarray) -> np.ndarray:
     """(N, 3, 3) rotations about a coordinate axis."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     one, zero = np.ones_like(c), np.zeros_like(c)
-    rows = {"x": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
-            "y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
-            "z": [[c, -s, zero], [s, c, zero], [zero, zero, one]]}[axis]
+    rows = {
+        "x": [[one, zero, zero], [zero, c, -s], [zero, s, c]],
+        "y": [[c, zero, s], [zero, one, zero], [-s, zero, c]],
+        "z": [[c, -s, zero], [s, c, zero], [zero, zero, one]],
+    }[axis]
     return np.moveaxis(np.array(rows), (0, 1), (-2, -1))
 
 
@@ -273,8 +300,12 @@ class _PalmPath:
         """(N, 4, 4) ``T_camera_palm``: the palm faces the camera (its z against the optical
         axis, its y up the image), then turns by roll, tilt and yaw in its own frame."""
         facing = np.diag([1.0, -1.0, -1.0])  # marker upright, facing the camera
-        R = (facing @ _rotation("z", self.roll_rad) @ _rotation("x", -self.back_rad)
-             @ _rotation("y", self.yaw_rad))
+        R = (
+            facing
+            @ _rotation("z", self.roll_rad)
+            @ _rotation("x", -self.back_rad)
+            @ _rotation("y", self.yaw_rad)
+        )
         # The hand's centre, a third of the way from the wrist to the fingertips.
         centre_palm = np.array([0.0, 0.3 * glove.hand_length_mm, 0.0])
         direction = np.column_stack([np.tan(self.aim_rad), np.ones(len(self.depth_mm))])
@@ -287,8 +318,9 @@ class _PalmPath:
         return T
 
 
-def _open_angles(glove: GloveProfile, n: int, spread_deg: tuple[float, ...] = (0.0,) * 5
-                 ) -> np.ndarray:
+def _open_angles(
+    glove: GloveProfile, n: int, spread_deg: tuple[float, ...] = (0.0,) * 5
+) -> np.ndarray:
     """(n, 5, 4) radians: a relaxed open hand, fingers abducted by ``spread_deg``, thumb
     out."""
     spread = np.radians(np.asarray(spread_deg, dtype=np.float64))
@@ -299,8 +331,9 @@ def _open_angles(glove: GloveProfile, n: int, spread_deg: tuple[float, ...] = (0
     return a
 
 
-def _curl(digit: DigitModel, amount: np.ndarray, pip_max_rad: float,
-          abduction_rad: np.ndarray) -> np.ndarray:
+def _curl(
+    digit: DigitModel, amount: np.ndarray, pip_max_rad: float, abduction_rad: np.ndarray
+) -> np.ndarray:
     """(n, 4) a finger on its coupling curve: PIP = amount · pip_max."""
     return digit.coupled_angles(np.clip(amount, 0.0, 1.0) * pip_max_rad, abduction_rad)
 
@@ -309,9 +342,15 @@ def _curl(digit: DigitModel, amount: np.ndarray, pip_max_rad: float,
 _SWAY_DEPTH_RATIO = (0.97, 1.03)
 
 
-def _tilted_path(t: np.ndarray, distance_mm: float, rng: np.random.Generator, *,
-                 back_deg: float | np.ndarray, sway_deg: float,
-                 depth_ratio: tuple[float, float] | None = None) -> _PalmPath:
+def _tilted_path(
+    t: np.ndarray,
+    distance_mm: float,
+    rng: np.random.Generator,
+    *,
+    back_deg: float | np.ndarray,
+    sway_deg: float,
+    depth_ratio: tuple[float, float] | None = None,
+) -> _PalmPath:
     """A palm held in front of the camera at ``back_deg`` of tilt with gentle sway, its
     depth inside ``depth_ratio × distance_mm`` (default ±3 %)."""
     n = len(t)
@@ -329,8 +368,9 @@ def _tilted_path(t: np.ndarray, distance_mm: float, rng: np.random.Generator, *,
 # --------------------------------------------------------------------------- the four scripts
 
 
-def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
-          opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _fist(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """Open → fist → open, fingers on their couplings, little finger leading."""
     n = len(t)
     u = t / t[-1]
@@ -344,13 +384,20 @@ def _fist(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
         else:
             pip_max = np.radians(rng.uniform(80.0, 88.0))
             a[:, i] = _curl(digit, s, pip_max, a[:, i, 0] * (1.0 - s))
-    path = _tilted_path(t, distance_mm, rng, back_deg=_or(opts.tilt_deg, 35.0), sway_deg=5.0,
-                        depth_ratio=opts.distance_range_ratio)
+    path = _tilted_path(
+        t,
+        distance_mm,
+        rng,
+        back_deg=_or(opts.tilt_deg, 35.0),
+        sway_deg=5.0,
+        depth_ratio=opts.distance_range_ratio,
+    )
     return a, path.poses(glove)
 
 
-def _scissors(glove: GloveProfile, t: np.ndarray, distance_mm: float,
-              rng: np.random.Generator, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _scissors(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """Index and middle stay extended; ring and little curl; the thumb folds over them."""
     n = len(t)
     u = t / t[-1]
@@ -359,17 +406,23 @@ def _scissors(glove: GloveProfile, t: np.ndarray, distance_mm: float,
     digits = glove.hand.digits
     for i in (3, 4):
         pip_max = np.radians(rng.uniform(80.0, 88.0))
-        a[:, i] = _curl(digits[i], _gesture(u, 0.03 * (i - 2)), pip_max,
-                        a[:, i, 0] * (1.0 - s))
+        a[:, i] = _curl(digits[i], _gesture(u, 0.03 * (i - 2)), pip_max, a[:, i, 0] * (1.0 - s))
     thumb_folded = np.radians([0.0, 30.0, 30.0, 70.0])  # its tip on the ring's middle link
     a[:, 0] = a[:, 0] * (1.0 - s[:, None]) + thumb_folded * s[:, None]
-    path = _tilted_path(t, distance_mm, rng, back_deg=_or(opts.tilt_deg, 35.0), sway_deg=5.0,
-                        depth_ratio=opts.distance_range_ratio)
+    path = _tilted_path(
+        t,
+        distance_mm,
+        rng,
+        back_deg=_or(opts.tilt_deg, 35.0),
+        sway_deg=5.0,
+        depth_ratio=opts.distance_range_ratio,
+    )
     return a, path.poses(glove)
 
 
-def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
-          opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _open(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """A flat hand, fingers breathing a few degrees, the palm swaying gently."""
     n = len(t)
     a = _open_angles(glove, n)
@@ -378,20 +431,31 @@ def _open(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
         pip = np.radians(_in_range(wobble[:, i, 0], 2.0, 10.0))
         a[:, i] = digit.coupled_angles(pip, a[:, i, 0])
     a[:, 0] += np.radians(5.0) * wobble[:, 0, :1] * np.array([1.0, 0.6, 0.6, 0.6])
-    path = _tilted_path(t, distance_mm, rng, back_deg=_or(opts.tilt_deg, 8.0), sway_deg=8.0,
-                        depth_ratio=opts.distance_range_ratio)
+    path = _tilted_path(
+        t,
+        distance_mm,
+        rng,
+        back_deg=_or(opts.tilt_deg, 8.0),
+        sway_deg=8.0,
+        depth_ratio=opts.distance_range_ratio,
+    )
     return a, path.poses(glove)
 
 
 #: Sub-ranges (degrees) the free motion's abduction uses per finger, so neighbours do not
 #: cross; and the thumb's joints, kept off the palm and the fingers.
-_FREE_ABDUCTION_DEG = {"index": (-4.0, 18.0), "middle": (-8.0, 8.0), "ring": (-12.0, 5.0),
-                       "little": (-18.0, 3.0)}
+_FREE_ABDUCTION_DEG = {
+    "index": (-4.0, 18.0),
+    "middle": (-8.0, 8.0),
+    "ring": (-12.0, 5.0),
+    "little": (-18.0, 3.0),
+}
 _FREE_THUMB_DEG = ((15.0, 55.0), (0.0, 35.0), (0.0, 45.0), (0.0, 60.0))
 
 
-def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
-          opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _free(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """All 20 joints moving on their own; the palm translating and turning."""
     n = len(t)
     joints = _smooth_noise(rng, t, (5, 4), f_lo=0.1, f_hi=0.35)
@@ -400,8 +464,9 @@ def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
         lo, hi = np.degrees(digit.limits_rad).T
         if i == 0:
             for j, (a_lo, a_hi) in enumerate(_FREE_THUMB_DEG):
-                a[:, 0, j] = np.radians(_in_range(joints[:, 0, j], max(a_lo, lo[j]),
-                                                  min(a_hi, hi[j])))
+                a[:, 0, j] = np.radians(
+                    _in_range(joints[:, 0, j], max(a_lo, lo[j]), min(a_hi, hi[j]))
+                )
             continue
         pip = np.radians(_in_range(joints[:, i, 2], lo[2], 0.65 * hi[2]))
         mcp = digit.coupling.flexion1(pip) + np.radians(15.0) * joints[:, i, 1]
@@ -428,8 +493,7 @@ def _free(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random
 # --------------------------------------------------------------------------- the bench's
 
 
-def _keyed(u: np.ndarray, values: np.ndarray | list, knots: np.ndarray | None = None
-           ) -> np.ndarray:
+def _keyed(u: np.ndarray, values: np.ndarray | list, knots: np.ndarray | None = None) -> np.ndarray:
     """Keyframes ``values`` (K, ...) at normalised times ``knots`` (K,) (default: evenly
     spaced over [0, 1]) joined by half cosines: smooth, zero velocity at every key."""
     v = np.asarray(values, dtype=np.float64)
@@ -444,10 +508,17 @@ def _keyed(u: np.ndarray, values: np.ndarray | list, knots: np.ndarray | None = 
 #: the turn of the hand, degrees, little-finger side away; its tilt, degrees).
 _CURL_KNOTS = np.array([0.0, 0.3, 0.45, 0.6, 0.75, 0.88, 1.0])
 _CURL_FINGERS = np.array([0.0, 0.9, 1.0, 0.9, 1.0, 0.9, 0.6])
-_CURL_THUMB_DEG = np.array([[35.0, 10.0, 8.0, 8.0], [25.0, 15.0, 35.0, 45.0],
-                            [20.0, 20.0, 60.0, 80.0], [0.0, 40.0, 60.0, 80.0],
-                            [20.0, 40.0, 60.0, 40.0], [20.0, 20.0, 60.0, 80.0],
-                            [25.0, 15.0, 40.0, 50.0]])
+_CURL_THUMB_DEG = np.array(
+    [
+        [35.0, 10.0, 8.0, 8.0],
+        [25.0, 15.0, 35.0, 45.0],
+        [20.0, 20.0, 60.0, 80.0],
+        [0.0, 40.0, 60.0, 80.0],
+        [20.0, 40.0, 60.0, 40.0],
+        [20.0, 20.0, 60.0, 80.0],
+        [25.0, 15.0, 40.0, 50.0],
+    ]
+)
 _CURL_TURN_DEG = np.array([15.0, 35.0, 40.0, 30.0, 20.0, 35.0, 25.0])
 _CURL_TILT_DEG = np.array([20.0, 20.0, 20.0, 12.0, 20.0, 10.0, 15.0])
 #: A curled finger at full curl (degrees, chain order): a fist, tighter at the MCP than the
@@ -455,8 +526,9 @@ _CURL_TILT_DEG = np.array([20.0, 20.0, 20.0, 12.0, 20.0, 10.0, 15.0])
 _CURLED_DEG = np.array([0.0, 70.0, 100.0, 70.0])
 
 
-def _curl_motion(glove: GloveProfile, t: np.ndarray, distance_mm: float,
-                 rng: np.random.Generator, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _curl_motion(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """Fingers curl in a wave (little first), the thumb wraps over them and slides along
     them, the hand turns: caps hidden by other digits (module docstring)."""
     n = len(t)
@@ -472,8 +544,14 @@ def _curl_motion(glove: GloveProfile, t: np.ndarray, distance_mm: float,
     if opts.tilt_deg is not None:
         tilt = tilt - tilt.max() + opts.tilt_deg
     turn = _CURL_TURN_DEG + rng.uniform(-4.0, 4.0, len(_CURL_KNOTS))
-    path = _tilted_path(t, distance_mm, rng, back_deg=_keyed(u, tilt, _CURL_KNOTS),
-                        sway_deg=3.0, depth_ratio=opts.distance_range_ratio)
+    path = _tilted_path(
+        t,
+        distance_mm,
+        rng,
+        back_deg=_keyed(u, tilt, _CURL_KNOTS),
+        sway_deg=3.0,
+        depth_ratio=opts.distance_range_ratio,
+    )
     # Turning the little-finger side away is a negative yaw for a right hand (the palm's x
     # points to the thumb) and a positive one for a left hand.
     side = handedness_sign(glove.handedness)
@@ -481,8 +559,9 @@ def _curl_motion(glove: GloveProfile, t: np.ndarray, distance_mm: float,
     return a, path.poses(glove)
 
 
-def _still_hand(glove: GloveProfile, rng: np.random.Generator, opts: _Options
-                ) -> tuple[np.ndarray, tuple[float, float, float, float, float]]:
+def _still_hand(
+    glove: GloveProfile, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, tuple[float, float, float, float, float]]:
     """One relaxed hand pose (5, 4) rad and its palm's (aim u, aim v, tilt, turn, roll),
     degrees, drawn from ``rng``."""
     a = np.zeros((5, 4))
@@ -490,30 +569,39 @@ def _still_hand(glove: GloveProfile, rng: np.random.Generator, opts: _Options
         a[i] = digit.coupled_angles(np.radians([rng.uniform(10.0, 25.0)]))[0]
     a[0] = np.radians([35.0, 10.0, 8.0, 8.0]) + np.radians(rng.uniform(-3.0, 3.0, 4))
     tilt = _or(opts.tilt_deg, 20.0 + rng.uniform(-3.0, 3.0))
-    palm = (rng.uniform(-2.0, 2.0), -3.0 + rng.uniform(-1.5, 1.5), tilt,
-            rng.uniform(-8.0, 8.0), rng.uniform(-8.0, 8.0))
+    palm = (
+        rng.uniform(-2.0, 2.0),
+        -3.0 + rng.uniform(-1.5, 1.5),
+        tilt,
+        rng.uniform(-8.0, 8.0),
+        rng.uniform(-8.0, 8.0),
+    )
     return a, palm
 
 
-def _held(n: int, distance_mm: float, palm: tuple[float, float, float, float, float]
-          ) -> _PalmPath:
+def _held(n: int, distance_mm: float, palm: tuple[float, float, float, float, float]) -> _PalmPath:
     aim_u, aim_v, tilt, turn, roll = palm
-    return _PalmPath(depth_mm=np.full(n, distance_mm),
-                     aim_rad=np.radians(np.tile([aim_u, aim_v], (n, 1))),
-                     back_rad=np.radians(np.full(n, tilt)), yaw_rad=np.radians(np.full(n, turn)),
-                     roll_rad=np.radians(np.full(n, roll)))
+    return _PalmPath(
+        depth_mm=np.full(n, distance_mm),
+        aim_rad=np.radians(np.tile([aim_u, aim_v], (n, 1))),
+        back_rad=np.radians(np.full(n, tilt)),
+        yaw_rad=np.radians(np.full(n, turn)),
+        roll_rad=np.radians(np.full(n, roll)),
+    )
 
 
-def _still(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
-           opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _still(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """Palm and fingers fixed for the whole motion."""
     a, palm = _still_hand(glove, rng, opts)
     n = len(t)
     return np.tile(a, (n, 1, 1)), _held(n, distance_mm, palm).poses(glove)
 
 
-def _sweep(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator,
-           opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _sweep(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """The still hand translated round a circle facing the camera at SWEEP_SPEED_MM_S."""
     a, palm = _still_hand(glove, rng, opts)
     n = len(t)
@@ -530,21 +618,23 @@ def _sweep(glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.rando
 #: back (degrees). Twelve flexion levels from open to a fist, spread and together in turn;
 #: the thumb visits its own grid of positions independently of the fingers (each held shape
 #: is one point on each digit's coupled-tip surface: the fit needs many distinct points).
-_CALIB_SHAPES = np.array([
-    # PIP, spread, thumb CM radial, thumb MP, tilt
-    [3.0, 0.0, 35.0, 5.0, 25.0],  # 1 open, together, thumb out
-    [3.0, 1.0, 55.0, 20.0, 25.0],  # 2 spread
-    [10.0, 1.0, 45.0, 35.0, 26.0],  # 3 spread, a little bent
-    [18.0, 0.0, 20.0, 45.0, 27.0],  # 4 together, thumb across the palm
-    [26.0, 1.0, 30.0, 55.0, 28.0],  # 5 spread, thumb bent across
-    [34.0, 0.0, 50.0, 45.0, 29.0],  # 6 together
-    [42.0, 0.7, 40.0, 10.0, 30.0],  # 7 half spread
-    [50.0, 0.0, 25.0, 25.0, 31.0],  # 8 together, half closed
-    [58.0, 0.5, 55.0, 35.0, 32.0],  # 9 a little spread
-    [66.0, 0.0, 45.0, 55.0, 33.0],  # 10 together
-    [74.0, 0.0, 55.0, 0.0, 34.0],  # 11 nearly a fist, thumb straight out
-    [84.0, 0.0, 50.0, 30.0, 35.0],  # 12 a fist, the thumb out of the fingers' way
-])
+_CALIB_SHAPES = np.array(
+    [
+        # PIP, spread, thumb CM radial, thumb MP, tilt
+        [3.0, 0.0, 35.0, 5.0, 25.0],  # 1 open, together, thumb out
+        [3.0, 1.0, 55.0, 20.0, 25.0],  # 2 spread
+        [10.0, 1.0, 45.0, 35.0, 26.0],  # 3 spread, a little bent
+        [18.0, 0.0, 20.0, 45.0, 27.0],  # 4 together, thumb across the palm
+        [26.0, 1.0, 30.0, 55.0, 28.0],  # 5 spread, thumb bent across
+        [34.0, 0.0, 50.0, 45.0, 29.0],  # 6 together
+        [42.0, 0.7, 40.0, 10.0, 30.0],  # 7 half spread
+        [50.0, 0.0, 25.0, 25.0, 31.0],  # 8 together, half closed
+        [58.0, 0.5, 55.0, 35.0, 32.0],  # 9 a little spread
+        [66.0, 0.0, 45.0, 55.0, 33.0],  # 10 together
+        [74.0, 0.0, 55.0, 0.0, 34.0],  # 11 nearly a fist, thumb straight out
+        [84.0, 0.0, 50.0, 30.0, 35.0],  # 12 a fist, the thumb out of the fingers' way
+    ]
+)
 #: Seconds a shape is held and a move from one to the next takes, as the motion's own
 #: duration spans them (``n_frames / fps`` of about 19 s spreads them as written).
 _CALIB_HOLD_S, _CALIB_MOVE_S = 1.0, 0.6
@@ -556,8 +646,9 @@ _CALIB_ROCK_DEG = (10.0, 4.0, 3.0)
 _CALIB_ROCK_CYCLES = (1.0, 0.6, 0.75)
 
 
-def _calibration(glove: GloveProfile, t: np.ndarray, distance_mm: float,
-                 rng: np.random.Generator, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+def _calibration(
+    glove: GloveProfile, t: np.ndarray, distance_mm: float, rng: np.random.Generator, opts: _Options
+) -> tuple[np.ndarray, np.ndarray]:
     """Shapes held in turn while the palm rocks (module docstring)."""
     n = len(t)
     u = t / t[-1]
@@ -584,8 +675,9 @@ def _calibration(glove: GloveProfile, t: np.ndarray, distance_mm: float,
     path = _PalmPath(
         depth_mm=distance_mm * _in_range(sway[:, 0], lo, hi),
         aim_rad=np.radians(np.column_stack([2.0 * sway[:, 1], -3.0 + 1.5 * sway[:, 2]])),
-        back_rad=np.radians(np.clip(tilt + rock * np.sin(2.0 * np.pi * c_tilt * u + phase[2]),
-                                    0.0, 80.0)),
+        back_rad=np.radians(
+            np.clip(tilt + rock * np.sin(2.0 * np.pi * c_tilt * u + phase[2]), 0.0, 80.0)
+        ),
         yaw_rad=np.radians(yaw * np.sin(2.0 * np.pi * c_yaw * u + phase[0])),
         roll_rad=np.radians(roll * np.sin(2.0 * np.pi * c_roll * u + phase[1])),
     )
@@ -596,8 +688,13 @@ def _or(value: float | None, default: float) -> float:
     return default if value is None else value
 
 
-_SCRIPTS: dict[MotionName, Callable[[GloveProfile, np.ndarray, float, np.random.Generator,
-                                     _Options], tuple[np.ndarray, np.ndarray]]] = {
+_SCRIPTS: dict[
+    MotionName,
+    Callable[
+        [GloveProfile, np.ndarray, float, np.random.Generator, _Options],
+        tuple[np.ndarray, np.ndarray],
+    ],
+] = {
     MotionName.FIST: _fist,
     MotionName.SCISSORS: _scissors,
     MotionName.OPEN: _open,

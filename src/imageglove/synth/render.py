@@ -159,8 +159,11 @@ class SceneOptions:
                 raise InputError(f"SceneOptions: {message}")
 
         def finite(value: object) -> bool:
-            return isinstance(value, (int, float)) and not isinstance(value, bool) \
+            return (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
                 and math.isfinite(value)
+            )
 
         require(self.noise_sigma >= 0, f"noise_sigma must be >= 0, got {self.noise_sigma}")
         require(self.blur_px >= 0, f"blur_px must be >= 0, got {self.blur_px}")
@@ -168,30 +171,48 @@ class SceneOptions:
         lo, hi = COLOR_TEMPERATURE_RANGE_K
         for name in ("color_temperature_k", "white_balance_k"):
             value = getattr(self, name)
-            require(finite(value) and lo <= value <= hi,
-                    f"{name} must be a number of kelvin in [{lo:g}, {hi:g}], got {value!r}")
-        require(finite(self.motion_blur_px) and 0 <= self.motion_blur_px <= 100,
-                f"motion_blur_px must be in [0, 100] pixels, got {self.motion_blur_px!r}")
-        require(0 <= self.cap_colored_clutter <= 1,
-                f"cap_colored_clutter must be in [0, 1], got {self.cap_colored_clutter}")
-        require(isinstance(self.supersample, int) and self.supersample >= 1,
-                f"supersample must be a positive integer, got {self.supersample!r}")
-        require(isinstance(self.marker_supersample, int)
-                and self.marker_supersample % self.supersample == 0
-                and self.marker_supersample >= self.supersample,
-                f"marker_supersample must be a multiple of supersample ({self.supersample}), "
-                f"got {self.marker_supersample!r}")
+            require(
+                finite(value) and lo <= value <= hi,
+                f"{name} must be a number of kelvin in [{lo:g}, {hi:g}], got {value!r}",
+            )
+        require(
+            finite(self.motion_blur_px) and 0 <= self.motion_blur_px <= 100,
+            f"motion_blur_px must be in [0, 100] pixels, got {self.motion_blur_px!r}",
+        )
+        require(
+            0 <= self.cap_colored_clutter <= 1,
+            f"cap_colored_clutter must be in [0, 1], got {self.cap_colored_clutter}",
+        )
+        require(
+            isinstance(self.supersample, int) and self.supersample >= 1,
+            f"supersample must be a positive integer, got {self.supersample!r}",
+        )
+        require(
+            isinstance(self.marker_supersample, int)
+            and self.marker_supersample % self.supersample == 0
+            and self.marker_supersample >= self.supersample,
+            f"marker_supersample must be a multiple of supersample ({self.supersample}), "
+            f"got {self.marker_supersample!r}",
+        )
         require(0 <= self.ambient <= 1, f"ambient must be in [0, 1], got {self.ambient}")
-        require(np.shape(self.light_camera) == (3,) and bool(np.any(self.light_camera)),
-                f"light_camera must be a non-zero 3-vector, got {self.light_camera!r}")
-        require(self.chroma_subsample in CHROMA_SUBSAMPLING,
-                f"chroma_subsample must be one of {', '.join(CHROMA_SUBSAMPLING)}, "
-                f"got {self.chroma_subsample!r}")
-        require(self.jpeg_quality is None
-                or (isinstance(self.jpeg_quality, int) and not isinstance(self.jpeg_quality, bool)
-                    and 1 <= self.jpeg_quality <= 100),
-                f"jpeg_quality must be a whole number in [1, 100] or None, "
-                f"got {self.jpeg_quality!r}")
+        require(
+            np.shape(self.light_camera) == (3,) and bool(np.any(self.light_camera)),
+            f"light_camera must be a non-zero 3-vector, got {self.light_camera!r}",
+        )
+        require(
+            self.chroma_subsample in CHROMA_SUBSAMPLING,
+            f"chroma_subsample must be one of {', '.join(CHROMA_SUBSAMPLING)}, "
+            f"got {self.chroma_subsample!r}",
+        )
+        require(
+            self.jpeg_quality is None
+            or (
+                isinstance(self.jpeg_quality, int)
+                and not isinstance(self.jpeg_quality, bool)
+                and 1 <= self.jpeg_quality <= 100
+            ),
+            f"jpeg_quality must be a whole number in [1, 100] or None, got {self.jpeg_quality!r}",
+        )
 
 
 @dataclass(frozen=True)
@@ -224,15 +245,21 @@ class FrameTruth:
     marker_visible_fraction: float
 
     def __post_init__(self) -> None:
-        shapes = {"T_camera_palm": (4, 4), "angles_rad": (5, 4), "joints_camera": (5, 4, 3),
-                  "tips_camera": (5, 3), "tips_px": (5, 2), "cap_visible_fraction": (5,),
-                  "cap_visible_px": (5,)}
+        shapes = {
+            "T_camera_palm": (4, 4),
+            "angles_rad": (5, 4),
+            "joints_camera": (5, 4, 3),
+            "tips_camera": (5, 3),
+            "tips_px": (5, 2),
+            "cap_visible_fraction": (5,),
+            "cap_visible_px": (5,),
+        }
         for name, shape in shapes.items():
-            value = np.array(getattr(self, name),
-                             dtype=np.int64 if name == "cap_visible_px" else np.float64)
+            value = np.array(
+                getattr(self, name), dtype=np.int64 if name == "cap_visible_px" else np.float64
+            )
             if value.shape != shape:
-                raise InputError(f"FrameTruth.{name} must have shape {shape}, "
-                                 f"got {value.shape}")
+                raise InputError(f"FrameTruth.{name} must have shape {shape}, got {value.shape}")
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "marker_visible_fraction", float(self.marker_visible_fraction))
@@ -274,23 +301,38 @@ class _PalmGeometry:
         half_width = width / 2.0 - rim
         y_range = (wrist_y, wrist_y + length - rim)
         if half_width <= 0 or y_range[1] <= y_range[0]:
-            raise InputError(f"palm_size_mm {glove.palm_size_mm} is too small for a palm "
-                             f"{2 * rim:.0f} mm thick; check the glove profile")
+            raise InputError(
+                f"palm_size_mm {glove.palm_size_mm} is too small for a palm "
+                f"{2 * rim:.0f} mm thick; check the glove profile"
+            )
         radius = FOREARM_RADIUS_RATIO * width
         start_y = wrist_y - rim - radius  # its rounded end stops at the palm's outline
-        forearm = np.array([[0.0, start_y, -rim],
-                            [0.0, start_y - FOREARM_LENGTH_RATIO * glove.hand_length_mm,
-                             -rim]])
+        forearm = np.array(
+            [
+                [0.0, start_y, -rim],
+                [0.0, start_y - FOREARM_LENGTH_RATIO * glove.hand_length_mm, -rim],
+            ]
+        )
         marker_half = glove.marker.size_mm / 2.0
-        return cls(half_width=half_width, y_range=y_range, rim=rim,
-                   paper_half=marker_half * (1.0 + 2.0 * QUIET_ZONE_RATIO),
-                   marker_half=marker_half, forearm_mm=forearm, forearm_radius=radius)
+        return cls(
+            half_width=half_width,
+            y_range=y_range,
+            rim=rim,
+            paper_half=marker_half * (1.0 + 2.0 * QUIET_ZONE_RATIO),
+            marker_half=marker_half,
+            forearm_mm=forearm,
+            forearm_radius=radius,
+        )
 
     def face_bounds(self) -> tuple[float, float, float, float]:
         """(x_lo, x_hi, y_lo, y_hi) mm of the top face: the flat top and the paper."""
         x = max(self.half_width, self.paper_half)
-        return (-x, x, min(self.y_range[0], -self.paper_half),
-                max(self.y_range[1], self.paper_half))
+        return (
+            -x,
+            x,
+            min(self.y_range[0], -self.paper_half),
+            max(self.y_range[1], self.paper_half),
+        )
 
     def rim_corners(self) -> np.ndarray:
         """(4, 3) mm: corners of the rectangle on the mid-plane whose edges are the axes of
@@ -329,8 +371,14 @@ def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ T[:3, :3].T + T[:3, 3]
 
 
-def _hand_primitives(glove: GloveProfile, palm: _PalmGeometry, T_camera_palm: np.ndarray,
-                     joints_palm: np.ndarray, *, forearm: bool) -> _Primitives:
+def _hand_primitives(
+    glove: GloveProfile,
+    palm: _PalmGeometry,
+    T_camera_palm: np.ndarray,
+    joints_palm: np.ndarray,
+    *,
+    forearm: bool,
+) -> _Primitives:
     """Every cylinder and sphere of the glove for one pose, in the camera frame.
 
     Parameters
@@ -354,8 +402,7 @@ def _hand_primitives(glove: GloveProfile, palm: _PalmGeometry, T_camera_palm: np
         sph_id.append(np.full(2, _SKIN))
     for i, (digit, joints) in enumerate(zip(glove.hand.digits, joints_palm, strict=True)):
         anchor = _nearest_on_mid_plane(palm, joints[0])
-        chain = joints if np.linalg.norm(joints[0] - anchor) < 1e-3 else np.vstack(
-            [anchor, joints])
+        chain = joints if np.linalg.norm(joints[0] - anchor) < 1e-3 else np.vstack([anchor, joints])
         n = len(chain) - 1
         cyl.append(np.stack([chain[:-1], chain[1:]], axis=1))
         cyl_r.append(np.full(n, digit.radius_mm))
@@ -410,14 +457,15 @@ class _RayGrid:
         ranges) of the camera sampled ``k`` times finer."""
         (r0, r1), (c0, c1) = rows, cols
         if k == 1:
-            return self._padded[r0 + 1:r1 + 1, c0 + 1:c1 + 1]
+            return self._padded[r0 + 1 : r1 + 1, c0 + 1 : c1 + 1]
         # Coarse rows a-1 .. b (padded a .. b+1) hold every fine row's neighbours.
         a, b = r0 // k, -(-r1 // k)
         p, q = c0 // k, -(-c1 // k)
-        block = self._padded[a:b + 2, p:q + 2]
-        fine = cv2.resize(block, (block.shape[1] * k, block.shape[0] * k),
-                          interpolation=cv2.INTER_LINEAR)
-        return fine[r0 - (a - 1) * k:r1 - (a - 1) * k, c0 - (p - 1) * k:c1 - (p - 1) * k]
+        block = self._padded[a : b + 2, p : q + 2]
+        fine = cv2.resize(
+            block, (block.shape[1] * k, block.shape[0] * k), interpolation=cv2.INTER_LINEAR
+        )
+        return fine[r0 - (a - 1) * k : r1 - (a - 1) * k, c0 - (p - 1) * k : c1 - (p - 1) * k]
 
 
 @dataclass(frozen=True)
@@ -433,19 +481,25 @@ class _Rays:
     @classmethod
     def of(cls, xy: np.ndarray, light: np.ndarray) -> _Rays:
         x, y = np.ascontiguousarray(xy[..., 0]), np.ascontiguousarray(xy[..., 1])
-        return cls(x=x, y=y, dd=x * x + y * y + 1.0,
-                   dl=(x * light[0] + y * light[1] + light[2]).astype(np.float32))
+        return cls(
+            x=x,
+            y=y,
+            dd=x * x + y * y + 1.0,
+            dl=(x * light[0] + y * light[1] + light[2]).astype(np.float32),
+        )
 
     def window(self, rows: slice, cols: slice) -> _Rays:
-        return _Rays(self.x[rows, cols], self.y[rows, cols], self.dd[rows, cols],
-                     self.dl[rows, cols])
+        return _Rays(
+            self.x[rows, cols], self.y[rows, cols], self.dd[rows, cols], self.dl[rows, cols]
+        )
 
 
 # --------------------------------------------------------------------------- ray casting
 
 
-def _sphere_depth(rays: _Rays, centre: np.ndarray, radius: float, light: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def _sphere_depth(
+    rays: _Rays, centre: np.ndarray, radius: float, light: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Depth where each ray first meets a sphere, and the light's cosine there.
 
     Parameters
@@ -469,8 +523,9 @@ def _sphere_depth(rays: _Rays, centre: np.ndarray, radius: float, light: np.ndar
     return t, cos_light
 
 
-def _hide_under_cap(rays: _Rays, depth: np.ndarray, tip: np.ndarray, cap_radius: float,
-                    light: np.ndarray) -> None:
+def _hide_under_cap(
+    rays: _Rays, depth: np.ndarray, tip: np.ndarray, cap_radius: float, light: np.ndarray
+) -> None:
     """Hide a distal link's samples wherever the ray meets its cap: the distal phalanx sits
     inside the cap (a thimble wider than the finger), so the camera sees the cap there
     even where the link's capsule would bulge in front of the sphere. ``depth`` (h, w) is
@@ -478,8 +533,9 @@ def _hide_under_cap(rays: _Rays, depth: np.ndarray, tip: np.ndarray, cap_radius:
     depth[_sphere_depth(rays, tip, cap_radius, light)[0] < np.inf] = np.inf
 
 
-def _cylinder_depth(rays: _Rays, a: np.ndarray, b: np.ndarray, radius: float,
-                    light: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _cylinder_depth(
+    rays: _Rays, a: np.ndarray, b: np.ndarray, radius: float, light: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Depth where each ray first meets the open cylinder a–b, and the light's cosine there.
 
     Parameters
@@ -511,8 +567,9 @@ def _cylinder_depth(rays: _Rays, a: np.ndarray, b: np.ndarray, radius: float,
     return t, cos_light
 
 
-def _plane_window(x: np.ndarray, y: np.ndarray, H_plane_norm: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _plane_window(
+    x: np.ndarray, y: np.ndarray, H_plane_norm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Where rays ``(x, y, 1)`` meet a plane: depth and the plane's own 2-D coordinates.
 
     Parameters
@@ -544,8 +601,9 @@ def _plane_homography(T_camera_plane: np.ndarray) -> np.ndarray:
     return np.linalg.inv(T_camera_plane[:3, [0, 1, 3]])
 
 
-def _footprint_mm(H_plane_norm: np.ndarray, point_camera: np.ndarray, camera: CameraModel,
-                  k: int) -> float:
+def _footprint_mm(
+    H_plane_norm: np.ndarray, point_camera: np.ndarray, camera: CameraModel, k: int
+) -> float:
     """Largest distance (mm) on a plane between neighbouring samples, ``k`` per pixel,
     around the image of ``point_camera`` (a point of the plane, camera frame).
 
@@ -577,11 +635,14 @@ class _ZBuffer:
 
     def local(self, box: np.ndarray) -> tuple[slice, slice]:
         """The tile's window of an image box ``[r0, r1, c0, c1]`` inside the tile."""
-        return (slice(box[0] - self.r0, box[1] - self.r0),
-                slice(box[2] - self.c0, box[3] - self.c0))
+        return (
+            slice(box[0] - self.r0, box[1] - self.r0),
+            slice(box[2] - self.c0, box[3] - self.c0),
+        )
 
-    def draw(self, box: np.ndarray, depth: np.ndarray, shade: np.ndarray | float,
-             surface: int) -> None:
+    def draw(
+        self, box: np.ndarray, depth: np.ndarray, shade: np.ndarray | float, surface: int
+    ) -> None:
         """Depth test samples of one surface over ``box`` and keep the nearer ones."""
         window = self.local(box)
         nearer = depth < self.depth[window]
@@ -612,8 +673,14 @@ def _boxes(camera: CameraModel, points: np.ndarray) -> np.ndarray:
     safe = np.where(ahead[..., None], points, np.array([0.0, 0.0, 1.0]))
     uv = camera.project(safe.reshape(-1, 3)).reshape(P, M, 2)
     lo, hi = uv.min(axis=1), uv.max(axis=1)
-    boxes = np.column_stack([np.floor(lo[:, 1]) - 1, np.ceil(hi[:, 1]) + 2,
-                             np.floor(lo[:, 0]) - 1, np.ceil(hi[:, 0]) + 2]).astype(np.int64)
+    boxes = np.column_stack(
+        [
+            np.floor(lo[:, 1]) - 1,
+            np.ceil(hi[:, 1]) + 2,
+            np.floor(lo[:, 0]) - 1,
+            np.ceil(hi[:, 0]) + 2,
+        ]
+    ).astype(np.int64)
     boxes[~ahead.all(axis=1)] = (0, camera.height, 0, camera.width)
     boxes[~ahead.any(axis=1)] = (0, 0, 0, 0)
     return boxes
@@ -646,8 +713,9 @@ def _polygon_area(uv: np.ndarray) -> float:
     return 0.5 * abs(float(u @ np.roll(v, -1) - v @ np.roll(u, -1)))
 
 
-def _sphere_area_px(camera: CameraModel, centre: np.ndarray, radius: float,
-                    samples: int = 256) -> float:
+def _sphere_area_px(
+    camera: CameraModel, centre: np.ndarray, radius: float, samples: int = 256
+) -> float:
     """Image area (pixels², unbounded image) of a sphere's silhouette.
 
     The silhouette is the projection of the circle where rays from the camera graze the
@@ -662,22 +730,26 @@ def _sphere_area_px(camera: CameraModel, centre: np.ndarray, radius: float,
     e2 = np.cross(axis, e1)
     rho = radius * np.sqrt(1.0 - radius * radius / d2)
     phi = np.linspace(0.0, 2.0 * np.pi, samples, endpoint=False)
-    rim = (centre * (1.0 - radius * radius / d2) + rho * (np.outer(np.cos(phi), e1)
-                                                          + np.outer(np.sin(phi), e2)))
+    rim = centre * (1.0 - radius * radius / d2) + rho * (
+        np.outer(np.cos(phi), e1) + np.outer(np.sin(phi), e2)
+    )
     # A regular polygon of n sides has sin(2π/n)/(2π/n) of its circle's area.
     w = 2.0 * np.pi / samples
     return _polygon_area(camera.project(rim)) * w / np.sin(w)
 
 
-def _square_area_px(camera: CameraModel, T_camera_palm: np.ndarray, half: float,
-                    samples: int = 64) -> float:
+def _square_area_px(
+    camera: CameraModel, T_camera_palm: np.ndarray, half: float, samples: int = 64
+) -> float:
     """Image area (pixels², unbounded image) of the square of side ``2 half`` centred on
     the palm origin in the plane z = 0; 0 if any of it is behind the camera."""
     s = np.linspace(-half, half, samples, endpoint=False)
-    edges = [np.column_stack([s, np.full(samples, half)]),
-             np.column_stack([np.full(samples, half), -s]),
-             np.column_stack([-s, np.full(samples, -half)]),
-             np.column_stack([np.full(samples, -half), s])]
+    edges = [
+        np.column_stack([s, np.full(samples, half)]),
+        np.column_stack([np.full(samples, half), -s]),
+        np.column_stack([-s, np.full(samples, -half)]),
+        np.column_stack([np.full(samples, -half), s]),
+    ]
     square = np.column_stack([np.concatenate(edges), np.zeros(4 * samples)])
     points = _transform(T_camera_palm, square)
     if np.any(points[:, 2] <= _NEAR_MM):
@@ -712,10 +784,9 @@ class _FaceTexture:
     def A_tex_face(self, level: int) -> np.ndarray:
         """(3, 3): face points ``(X, Y, 1)`` (mm) to level texels ``(col, row, 1)``,
         integers at texel centres (cv2.remap's convention)."""
-        tau = self.texels_per_mm / 2 ** level
+        tau = self.texels_per_mm / 2**level
         x0, y0 = self.origin_mm
-        return np.array([[tau, 0.0, -x0 * tau - 0.5], [0.0, -tau, y0 * tau - 0.5],
-                         [0.0, 0.0, 1.0]])
+        return np.array([[tau, 0.0, -x0 * tau - 0.5], [0.0, -tau, y0 * tau - 0.5], [0.0, 0.0, 1.0]])
 
     def level_for(self, spacing_mm: float) -> int:
         """The level whose texel is at most ``spacing_mm`` and more than half of it."""
@@ -747,14 +818,17 @@ def _face_texture(glove: GloveProfile, palm: _PalmGeometry) -> _FaceTexture:
     yc = y0 - (np.arange(rows) + 0.5) / tau
     paper = (np.abs(yc)[:, None] <= palm.paper_half) & (np.abs(xc)[None, :] <= palm.paper_half)
     texture[paper] = PAPER_RGB[::-1]
-    texture[top:top + side, left:left + side] = np.where(
-        bits[..., None] > 127, np.array(PAPER_RGB[::-1], dtype=np.uint8),
-        np.array(INK_RGB[::-1], dtype=np.uint8))
+    texture[top : top + side, left : left + side] = np.where(
+        bits[..., None] > 127,
+        np.array(PAPER_RGB[::-1], dtype=np.uint8),
+        np.array(INK_RGB[::-1], dtype=np.uint8),
+    )
     levels = []
     for _ in range(TEXTURE_LEVELS):
         levels.append(cv2.GaussianBlur(texture, (0, 0), 1.0, borderType=cv2.BORDER_REPLICATE))
-        texture = cv2.resize(texture, (texture.shape[1] // 2, texture.shape[0] // 2),
-                             interpolation=cv2.INTER_AREA)
+        texture = cv2.resize(
+            texture, (texture.shape[1] // 2, texture.shape[0] // 2), interpolation=cv2.INTER_AREA
+        )
     return _FaceTexture(tuple(levels), tau, (x0, y0), (left, left + side), (top, top + side))
 
 
@@ -763,8 +837,9 @@ def _hue_distance_deg(h1: np.ndarray, h2: np.ndarray) -> np.ndarray:
     return np.minimum(d, 360.0 - d)
 
 
-def _clutter_color(rng: np.random.Generator, cap_hues_deg: np.ndarray, *, any_color: bool
-                   ) -> tuple[float, float, float]:
+def _clutter_color(
+    rng: np.random.Generator, cap_hues_deg: np.ndarray, *, any_color: bool
+) -> tuple[float, float, float]:
     """One clutter colour (BGR, 0–255): skin tones, greys, or colours away from the caps'.
 
     A saturated colour is kept only if its hue is at least 35° from every cap's hue, unless
@@ -787,16 +862,22 @@ def _clutter_color(rng: np.random.Generator, cap_hues_deg: np.ndarray, *, any_co
     return tuple(float(c) for c in np.clip(rgb, 0, 255)[::-1])  # type: ignore[return-value]
 
 
-def _background(rng: np.random.Generator, width: int, height: int, cap_colors_rgb: np.ndarray,
-                *, clutter: bool, cap_colored: float) -> np.ndarray:
+def _background(
+    rng: np.random.Generator,
+    width: int,
+    height: int,
+    cap_colors_rgb: np.ndarray,
+    *,
+    clutter: bool,
+    cap_colored: float,
+) -> np.ndarray:
     """A room-like background, (height, width, 3) uint8 BGR.
 
     A smooth, muted colour field with fine grain; with ``clutter``, 30 random shapes
     (discs, ellipses, polygons, rectangles, bars), some striped or speckled.
     """
     coarse = rng.uniform(70.0, 170.0, size=(3, 4, 1)) + rng.normal(0.0, 10.0, size=(3, 4, 3))
-    image = cv2.resize(coarse.astype(np.float32), (width, height),
-                       interpolation=cv2.INTER_CUBIC)
+    image = cv2.resize(coarse.astype(np.float32), (width, height), interpolation=cv2.INTER_CUBIC)
     image += rng.normal(0.0, 3.0, size=(height, width, 3)).astype(np.float32)
     if clutter:
         caps_hsv = cv2.cvtColor(cap_colors_rgb.reshape(1, 5, 3), cv2.COLOR_RGB2HSV)
@@ -807,9 +888,10 @@ def _background(rng: np.random.Generator, width: int, height: int, cap_colors_rg
             if w == 0 or h == 0:
                 continue
             roi = (slice(y, y + h), slice(x, x + w))
-            color = np.array(_clutter_color(rng, cap_hues,
-                                            any_color=bool(rng.random() < cap_colored)),
-                             dtype=np.float32)
+            color = np.array(
+                _clutter_color(rng, cap_hues, any_color=bool(rng.random() < cap_colored)),
+                dtype=np.float32,
+            )
             fill = color * _clutter_texture(rng, x, y, w, h)[..., None]
             alpha = (mask[roi].astype(np.float32) / 255.0)[..., None]
             image[roi] = image[roi] * (1.0 - alpha) + fill * alpha
@@ -830,16 +912,18 @@ def _clutter_shape(rng: np.random.Generator, width: int, height: int) -> np.ndar
     elif kind == 2:
         angles = np.sort(rng.uniform(0, 2 * np.pi, rng.integers(3, 7)))
         radii = size * rng.uniform(0.5, 1.0, len(angles))
-        poly = np.column_stack([centre[0] + radii * np.cos(angles),
-                                centre[1] + radii * np.sin(angles)])
+        poly = np.column_stack(
+            [centre[0] + radii * np.cos(angles), centre[1] + radii * np.sin(angles)]
+        )
         cv2.fillPoly(mask, [poly.astype(np.int32)], 255, cv2.LINE_AA)
     elif kind == 3:
-        box = cv2.boxPoints((centre, (size * 2, size * rng.uniform(0.4, 1.6)),
-                             rng.uniform(0, 90)))
+        box = cv2.boxPoints((centre, (size * 2, size * rng.uniform(0.4, 1.6)), rng.uniform(0, 90)))
         cv2.fillPoly(mask, [box.astype(np.int32)], 255, cv2.LINE_AA)
     else:
-        end = (int(centre[0] + rng.uniform(-2, 2) * size),
-               int(centre[1] + rng.uniform(-2, 2) * size))
+        end = (
+            int(centre[0] + rng.uniform(-2, 2) * size),
+            int(centre[1] + rng.uniform(-2, 2) * size),
+        )
         cv2.line(mask, centre, end, 255, max(2, int(size * 0.15)), cv2.LINE_AA)
     return mask
 
@@ -850,7 +934,7 @@ def _clutter_texture(rng: np.random.Generator, x: int, y: int, w: int, h: int) -
     pattern = rng.integers(3)
     if pattern == 1:
         theta, period = rng.uniform(0, np.pi), rng.uniform(4, 30)
-        yy, xx = np.mgrid[y:y + h, x:x + w].astype(np.float32)
+        yy, xx = np.mgrid[y : y + h, x : x + w].astype(np.float32)
         phase = (xx * np.cos(theta) + yy * np.sin(theta)) * (2 * np.pi / period)
         return (1.0 + 0.2 * np.sin(phase)).astype(np.float32)
     if pattern == 2:
@@ -866,19 +950,25 @@ def _checked_transform(T_camera_palm: np.ndarray) -> np.ndarray:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise InputError(f"T_camera_palm must be a finite 4x4 matrix, got shape {T.shape}")
     R = T[:3, :3]
-    if (not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]) or not np.allclose(R @ R.T, np.eye(3),
-                                                                         atol=1e-6)
-            or np.linalg.det(R) < 0):
-        raise InputError("T_camera_palm must be a rigid transform: orthonormal rotation with "
-                         "determinant +1 and last row [0, 0, 0, 1]")
+    if (
+        not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0])
+        or not np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+        or np.linalg.det(R) < 0
+    ):
+        raise InputError(
+            "T_camera_palm must be a rigid transform: orthonormal rotation with "
+            "determinant +1 and last row [0, 0, 0, 1]"
+        )
     return T
 
 
 def _checked_angles(angles_rad: np.ndarray) -> np.ndarray:
     a = np.asarray(angles_rad, dtype=np.float64)
     if a.shape != (5, 4) or not np.all(np.isfinite(a)):
-        raise InputError(f"angles_rad must be finite with shape (5, 4) (digit × joint, "
-                         f"radians), got shape {a.shape}")
+        raise InputError(
+            f"angles_rad must be finite with shape (5, 4) (digit × joint, "
+            f"radians), got shape {a.shape}"
+        )
     return a
 
 
@@ -919,9 +1009,13 @@ def planck_xy(temperature_k: float) -> tuple[float, float]:
 
 
 #: CIE XYZ → linear sRGB (IEC 61966-2-1, D65).
-_XYZ_TO_SRGB = np.array([[3.2404542, -1.5371385, -0.4985314],
-                         [-0.9692660, 1.8760108, 0.0415560],
-                         [0.0556434, -0.2040259, 1.0572252]])
+_XYZ_TO_SRGB = np.array(
+    [
+        [3.2404542, -1.5371385, -0.4985314],
+        [-0.9692660, 1.8760108, 0.0415560],
+        [0.0556434, -0.2040259, 1.0572252],
+    ]
+)
 #: Luminance weights of linear sRGB.
 _SRGB_LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -930,6 +1024,7 @@ def white_balance_gains(color_temperature_k: float, white_balance_k: float) -> n
     """(3,) linear-light gains (R, G, B) of a black-body light at ``color_temperature_k``
     under a white balance set for ``white_balance_k``: the ratio of the two lights' linear
     sRGB, scaled so that white keeps its luminance."""
+
     def rgb(T: float) -> np.ndarray:
         x, y = planck_xy(T)
         v = _XYZ_TO_SRGB @ np.array([x / y, 1.0, (1.0 - x - y) / y])
@@ -976,8 +1071,14 @@ def _line_kernel(length_px: float, direction: np.ndarray) -> np.ndarray:
     return (kernel / kernel.sum()).astype(np.float32)
 
 
-def _smear_hand(frame: np.ndarray, rgb_s: np.ndarray, background_s: np.ndarray,
-                window: tuple[slice, slice], s: int, kernel: np.ndarray) -> None:
+def _smear_hand(
+    frame: np.ndarray,
+    rgb_s: np.ndarray,
+    background_s: np.ndarray,
+    window: tuple[slice, slice],
+    s: int,
+    kernel: np.ndarray,
+) -> None:
     """Composite the hand's samples over ``frame`` (in place) smeared by ``kernel``: a moving
     object over a static background, ``blur(hand · α) + background · (1 − blur(α))``, so
     the background stays sharp and the hand's edges turn translucent along the motion."""
@@ -1013,8 +1114,9 @@ def subsample_chroma(frame_bgr: np.ndarray, mode: str) -> np.ndarray:
     if mode == "4:4:4":
         return frame_bgr
     if mode not in CHROMA_SUBSAMPLING:
-        raise InputError(f"chroma subsampling must be one of {', '.join(CHROMA_SUBSAMPLING)}, "
-                         f"got {mode!r}")
+        raise InputError(
+            f"chroma subsampling must be one of {', '.join(CHROMA_SUBSAMPLING)}, got {mode!r}"
+        )
     height, width = frame_bgr.shape[:2]
     ycc = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2YCrCb)
     small = ((width + 1) // 2, (height + 1) // 2 if mode == "4:2:0" else height)
@@ -1025,9 +1127,16 @@ def subsample_chroma(frame_bgr: np.ndarray, mode: str) -> np.ndarray:
 
 def jpeg_round_trip(frame_bgr: np.ndarray, quality: int) -> np.ndarray:
     """The frame JPEG-encoded at ``quality`` (1–100, full-resolution chroma) and decoded."""
-    ok, data = cv2.imencode(".jpg", frame_bgr, [
-        cv2.IMWRITE_JPEG_QUALITY, int(quality),
-        cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444])
+    ok, data = cv2.imencode(
+        ".jpg",
+        frame_bgr,
+        [
+            cv2.IMWRITE_JPEG_QUALITY,
+            int(quality),
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+        ],
+    )
     decoded = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else None
     if decoded is None:
         raise InputError(f"JPEG round trip failed at quality {quality}")
@@ -1060,8 +1169,14 @@ class GloveRenderer:
     rng : source of the background clutter (drawn once, here) and of the sensor noise
     """
 
-    def __init__(self, camera: CameraModel, glove: GloveProfile, *,
-                 options: SceneOptions = SceneOptions(), rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        camera: CameraModel,
+        glove: GloveProfile,
+        *,
+        options: SceneOptions = SceneOptions(),
+        rng: np.random.Generator,
+    ) -> None:
         self.camera, self.glove, self.options = camera, glove, options
         self._rng = rng
         s = options.supersample
@@ -1069,25 +1184,45 @@ class GloveRenderer:
         self._light = np.asarray(options.light_camera, dtype=np.float64)
         self._light = self._light / np.linalg.norm(self._light)
         self._grid = _RayGrid(camera)
-        self._rays = _Rays.of(self._grid.tile(s, (0, camera.height * s), (0, camera.width * s)),
-                              self._light.astype(np.float32))
+        self._rays = _Rays.of(
+            self._grid.tile(s, (0, camera.height * s), (0, camera.width * s)),
+            self._light.astype(np.float32),
+        )
         self._palm = _PalmGeometry.of(glove)
         self._texture = _face_texture(glove, self._palm)
-        background = _background(rng, camera.width * s, camera.height * s, glove.cap_colors_rgb,
-                                 clutter=options.clutter,
-                                 cap_colored=options.cap_colored_clutter)
+        background = _background(
+            rng,
+            camera.width * s,
+            camera.height * s,
+            glove.cap_colors_rgb,
+            clutter=options.clutter,
+            cap_colored=options.cap_colored_clutter,
+        )
         self._background_s = cv2.convertScaleAbs(background, alpha=options.brightness)
-        self._background = (cv2.resize(self._background_s, (camera.width, camera.height),
-                                       interpolation=cv2.INTER_AREA) if s > 1
-                            else self._background_s)
+        self._background = (
+            cv2.resize(
+                self._background_s, (camera.width, camera.height), interpolation=cv2.INTER_AREA
+            )
+            if s > 1
+            else self._background_s
+        )
         self._shaded_colors = _shaded_color_table(glove, options.brightness)
         self._noise_table = _normal_quantiles() * np.float32(options.noise_sigma)
-        self._cast_lut = (None if options.color_temperature_k == options.white_balance_k
-                          else _cast_lut(white_balance_gains(options.color_temperature_k,
-                                                             options.white_balance_k)))
+        self._cast_lut = (
+            None
+            if options.color_temperature_k == options.white_balance_k
+            else _cast_lut(
+                white_balance_gains(options.color_temperature_k, options.white_balance_k)
+            )
+        )
 
-    def render(self, T_camera_palm: np.ndarray, angles_rad: np.ndarray, *,
-               motion_px: np.ndarray | tuple[float, float] | None = None) -> RenderedFrame:
+    def render(
+        self,
+        T_camera_palm: np.ndarray,
+        angles_rad: np.ndarray,
+        *,
+        motion_px: np.ndarray | tuple[float, float] | None = None,
+    ) -> RenderedFrame:
         """Render one frame.
 
         Parameters
@@ -1115,23 +1250,31 @@ class GloveRenderer:
         motion = None
         if self.options.motion_blur_px > 0:
             if motion_px is None:
-                raise InputError("SceneOptions.motion_blur_px > 0 needs the hand's image "
-                                 "motion: pass motion_px=(du, dv) to render()")
+                raise InputError(
+                    "SceneOptions.motion_blur_px > 0 needs the hand's image "
+                    "motion: pass motion_px=(du, dv) to render()"
+                )
             motion = np.asarray(motion_px, dtype=np.float64)
             if motion.shape != (2,) or not np.all(np.isfinite(motion)):
-                raise InputError(f"motion_px must be two finite numbers (du, dv) in pixels, "
-                                 f"got {motion_px!r}")
+                raise InputError(
+                    f"motion_px must be two finite numbers (du, dv) in pixels, got {motion_px!r}"
+                )
         joints_palm = self.glove.hand.joint_points_palm(angles)
-        prims = _hand_primitives(self.glove, self._palm, T, joints_palm,
-                                 forearm=self.options.forearm)
+        prims = _hand_primitives(
+            self.glove, self._palm, T, joints_palm, forearm=self.options.forearm
+        )
         raster = self._rasterize(T, prims)
         joints_camera = _transform(T, joints_palm)
         tips_camera = np.ascontiguousarray(joints_camera[:, 3])  # cv2 needs contiguous
         cap_fraction, cap_px = self._cap_visibility(raster, prims)
         truth = FrameTruth(
-            T_camera_palm=T, angles_rad=angles, joints_camera=joints_camera,
-            tips_camera=tips_camera, tips_px=self.camera.project(tips_camera),
-            cap_visible_fraction=cap_fraction, cap_visible_px=cap_px,
+            T_camera_palm=T,
+            angles_rad=angles,
+            joints_camera=joints_camera,
+            tips_camera=tips_camera,
+            tips_px=self.camera.project(tips_camera),
+            cap_visible_fraction=cap_fraction,
+            cap_visible_px=cap_px,
             marker_visible_fraction=self._marker_visibility(raster, T),
         )
         return RenderedFrame(image_bgr=self._compose(raster, motion), truth=truth)
@@ -1145,13 +1288,16 @@ class GloveRenderer:
         h = palm.marker_half
         a, b = prims.cylinders[:, 0], prims.cylinders[:, 1]
         r_cyl, r_sph = prims.cylinder_radii[:, None], prims.sphere_radii[:, None]
-        groups = np.concatenate([
-            _transform(T, _rect_outline(*palm.face_bounds(),
-                                        0.0 if side >= 0 else -2.0 * palm.rim))[None],
-            _transform(T, _rect_outline(-h, h, -h, h, 0.0))[None],
-            _box_corners(np.minimum(a, b) - r_cyl, np.maximum(a, b) + r_cyl),
-            _box_corners(prims.spheres - r_sph, prims.spheres + r_sph),
-        ])
+        groups = np.concatenate(
+            [
+                _transform(
+                    T, _rect_outline(*palm.face_bounds(), 0.0 if side >= 0 else -2.0 * palm.rim)
+                )[None],
+                _transform(T, _rect_outline(-h, h, -h, h, 0.0))[None],
+                _box_corners(np.minimum(a, b) - r_cyl, np.maximum(a, b) + r_cyl),
+                _box_corners(prims.spheres - r_sph, prims.spheres + r_sph),
+            ]
+        )
         boxes = _boxes(cam, groups)
         clipped = _clip_boxes(boxes, cam.height, cam.width)
         cut = np.any(boxes != clipped, axis=1)  # the image border cuts the primitive
@@ -1159,25 +1305,26 @@ class GloveRenderer:
         drawn[0] &= side != 0
         drawn[1] = False  # the marker's box only tells whether the border cuts it
         n_cyl, n_caps = len(a), len(self.glove.hand.digits)
-        cyl_boxes, sph_boxes = clipped[2:2 + n_cyl], clipped[2 + n_cyl:]
+        cyl_boxes, sph_boxes = clipped[2 : 2 + n_cyl], clipped[2 + n_cyl :]
         own = np.zeros(n_caps, dtype=np.int64)
         if not drawn.any():
             return _Raster(None, None, sph_boxes[-n_caps:], own, cut[-n_caps:], bool(cut[1]))
         zbuffer = self._tile_buffer(clipped[drawn])
         face = self._draw_face(zbuffer, T, clipped[0], side) if drawn[0] else None
         ambient = self.options.ambient
-        for i in np.flatnonzero(drawn[2:2 + n_cyl]):
+        for i in np.flatnonzero(drawn[2 : 2 + n_cyl]):
             box = cyl_boxes[i]
             rays = self._rays.window(slice(box[0], box[1]), slice(box[2], box[3]))
             (a_i, b_i), r_i = prims.cylinders[i], float(prims.cylinder_radii[i])
             depth, cos_light = _cylinder_depth(rays, a_i, b_i, r_i, self._light)
             cap = prims.cylinder_caps[i]
             if cap >= 0:
-                _hide_under_cap(rays, depth, b_i, float(prims.sphere_radii[cap - n_caps]),
-                                self._light)
+                _hide_under_cap(
+                    rays, depth, b_i, float(prims.sphere_radii[cap - n_caps]), self._light
+                )
             zbuffer.draw(box, depth, _shade(cos_light, ambient), int(prims.cylinder_ids[i]))
         first_cap = len(prims.spheres) - n_caps
-        for i in np.flatnonzero(drawn[2 + n_cyl:]):
+        for i in np.flatnonzero(drawn[2 + n_cyl :]):
             box = sph_boxes[i]
             rays = self._rays.window(slice(box[0], box[1]), slice(box[2], box[3]))
             c, r_i = prims.spheres[i], float(prims.sphere_radii[i])
@@ -1194,8 +1341,9 @@ class GloveRenderer:
         r1, c1 = -(-boxes[:, 1].max() // s) * s, -(-boxes[:, 3].max() // s) * s
         return _ZBuffer((int(r0), int(r1)), (int(c0), int(c1)))
 
-    def _draw_face(self, zbuffer: _ZBuffer, T: np.ndarray, box: np.ndarray, side: int
-                   ) -> _FaceSamples | None:
+    def _draw_face(
+        self, zbuffer: _ZBuffer, T: np.ndarray, box: np.ndarray, side: int
+    ) -> _FaceSamples | None:
         """Depth test the palm's front-facing flat face; sample the printed one finely."""
         palm = self._palm
         T_plane = T if side > 0 else T @ _translation(0.0, 0.0, -2.0 * palm.rim)
@@ -1212,18 +1360,26 @@ class GloveRenderer:
         samples per output pixel per axis, block-averaged to the sampling level."""
         s, k = self.options.supersample, self.options.marker_supersample
         m = k // s
-        xy = self._grid.tile(k, (int(box[0]) * m, int(box[1]) * m),
-                             (int(box[2]) * m, int(box[3]) * m))
+        xy = self._grid.tile(
+            k, (int(box[0]) * m, int(box[1]) * m), (int(box[2]) * m, int(box[3]) * m)
+        )
         tex = self._texture
         H_face_norm = _plane_homography(T)
         spacing = _footprint_mm(H_face_norm, T[:3, 3], self.camera, k)
         level = tex.level_for(spacing)
-        _, col, row = _plane_window(xy[..., 0], xy[..., 1],
-                                    tex.A_tex_face(level) @ H_face_norm)
-        color = cv2.remap(tex.levels[level], col, row, cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=CLOTH_RGB[::-1])
-        (c0, c1), (r0, r1) = (np.array(tex.marker_cols) / 2 ** level - 0.5,
-                              np.array(tex.marker_rows) / 2 ** level - 0.5)
+        _, col, row = _plane_window(xy[..., 0], xy[..., 1], tex.A_tex_face(level) @ H_face_norm)
+        color = cv2.remap(
+            tex.levels[level],
+            col,
+            row,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=CLOTH_RGB[::-1],
+        )
+        (c0, c1), (r0, r1) = (
+            np.array(tex.marker_cols) / 2**level - 0.5,
+            np.array(tex.marker_rows) / 2**level - 0.5,
+        )
         marker = ((col >= c0) & (col < c1) & (row >= r0) & (row < r1)).astype(np.float32)
         if m > 1:
             size = (int(box[3] - box[2]), int(box[1] - box[0]))
@@ -1248,19 +1404,25 @@ class GloveRenderer:
             face = raster.face
             if face is not None:
                 window = zb.local(face.box)
-                printed = cv2.convertScaleAbs(face.color_bgr,
-                                              alpha=face.shade * opts.brightness)
+                printed = cv2.convertScaleAbs(face.color_bgr, alpha=face.shade * opts.brightness)
                 top = (zb.ids[window] == _PALM_TOP).view(np.uint8)
                 rgb[window] = cv2.copyTo(printed, top, rgb[window])
             background = (zb.ids == _BACKGROUND).view(np.uint8)
             rows = slice(zb.r0 // s, (zb.r0 + h) // s)
             cols = slice(zb.c0 // s, (zb.c0 + w) // s)
             if motion_px is not None and float(np.hypot(*motion_px)) >= 0.01:
-                _smear_hand(frame, rgb, background, (rows, cols), s,
-                            _line_kernel(opts.motion_blur_px, motion_px))
+                _smear_hand(
+                    frame,
+                    rgb,
+                    background,
+                    (rows, cols),
+                    s,
+                    _line_kernel(opts.motion_blur_px, motion_px),
+                )
             else:
-                rgb = cv2.copyTo(self._background_s[zb.r0:zb.r0 + h, zb.c0:zb.c0 + w],
-                                 background, rgb)
+                rgb = cv2.copyTo(
+                    self._background_s[zb.r0 : zb.r0 + h, zb.c0 : zb.c0 + w], background, rgb
+                )
                 if s > 1:
                     rgb = cv2.resize(rgb, (w // s, h // s), interpolation=cv2.INTER_AREA)
                 frame[rows, cols] = rgb
@@ -1269,8 +1431,7 @@ class GloveRenderer:
         if opts.blur_px > 0:
             frame = cv2.GaussianBlur(frame, (0, 0), opts.blur_px)
         if opts.noise_sigma > 0:
-            draws = self._rng.integers(0, len(self._noise_table), frame.shape,
-                                       dtype=np.uint16)
+            draws = self._rng.integers(0, len(self._noise_table), frame.shape, dtype=np.uint16)
             frame = cv2.add(frame, np.take(self._noise_table, draws), dtype=cv2.CV_8U)
         if opts.chroma_subsample != "4:4:4":
             frame = subsample_chroma(frame, opts.chroma_subsample)
@@ -1278,20 +1439,23 @@ class GloveRenderer:
             frame = jpeg_round_trip(frame, opts.jpeg_quality)
         return frame
 
-    def _cap_visibility(self, raster: _Raster, prims: _Primitives
-                        ) -> tuple[np.ndarray, np.ndarray]:
+    def _cap_visibility(self, raster: _Raster, prims: _Primitives) -> tuple[np.ndarray, np.ndarray]:
         """Visible fraction (of the unoccluded silhouette) and visible pixels of each cap."""
-        s2 = self.options.supersample ** 2
-        caps = prims.spheres[-len(raster.cap_boxes):]
-        radii = prims.sphere_radii[-len(raster.cap_boxes):]
+        s2 = self.options.supersample**2
+        caps = prims.spheres[-len(raster.cap_boxes) :]
+        radii = prims.sphere_radii[-len(raster.cap_boxes) :]
         visible = np.zeros(len(caps))
         if raster.zbuffer is not None:
             for i, box in enumerate(raster.cap_boxes):
                 ids = raster.zbuffer.ids[raster.zbuffer.local(box)]
                 visible[i] = np.count_nonzero(ids == _CAP0 + i) / s2
         # Where the image border cuts a cap, its unoccluded area extends beyond the image.
-        unbounded = np.array([_sphere_area_px(self.camera, c, float(r)) if cut else 0.0
-                              for c, r, cut in zip(caps, radii, raster.cap_cut, strict=True)])
+        unbounded = np.array(
+            [
+                _sphere_area_px(self.camera, c, float(r)) if cut else 0.0
+                for c, r, cut in zip(caps, radii, raster.cap_cut, strict=True)
+            ]
+        )
         whole = np.maximum(raster.cap_own_samples / s2, unbounded)
         fraction = np.divide(visible, whole, out=np.zeros(len(caps)), where=whole > 0)
         return np.clip(fraction, 0.0, 1.0), np.rint(visible).astype(np.int64)
@@ -1305,8 +1469,11 @@ class GloveRenderer:
         visible = float(face.marker_cover[top].sum())
         whole = float(face.marker_cover.sum())
         if raster.marker_cut:
-            whole = max(whole, _square_area_px(self.camera, T, self._palm.marker_half)
-                        * self.options.supersample ** 2)
+            whole = max(
+                whole,
+                _square_area_px(self.camera, T, self._palm.marker_half)
+                * self.options.supersample**2,
+            )
         return min(1.0, visible / whole) if whole > 0 else 0.0
 
 

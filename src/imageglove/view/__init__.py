@@ -17,5 +17,12 @@ from imageglove.view.server import (
     scene_config,
 )
 
-__all__ = ["LiveView", "Replay", "ViewControls", "frame_event", "load_records", "open_replay",
-           "scene_config"]
+__all__ = [
+    "LiveView",
+    "Replay",
+    "ViewControls",
+    "frame_event",
+    "load_records",
+    "open_replay",
+    "scene_config",
+]

@@ -119,13 +119,16 @@ def scene_config(glove: GloveProfile, camera: CameraModel, *, title: str = "") -
         if np.linalg.norm(anchor - j0) <= rim:
             anchor = j0  # inside the slab: the link starts at the joint
         rgb = glove.cap_colors_rgb[i]
-        digits.append({
-            "name": d.name, "joint_names": list(JOINT_NAMES[d.name]),
-            "radius_mm": round(float(d.radius_mm), 3),
-            "cap_radius_mm": round(float(d.cap_radius_mm), 3),
-            "cap_rgb": "#{:02x}{:02x}{:02x}".format(*(int(c) for c in rgb)),
-            "anchor_palm_mm": [round(float(v), 3) for v in anchor],
-        })
+        digits.append(
+            {
+                "name": d.name,
+                "joint_names": list(JOINT_NAMES[d.name]),
+                "radius_mm": round(float(d.radius_mm), 3),
+                "cap_radius_mm": round(float(d.cap_radius_mm), 3),
+                "cap_rgb": "#{:02x}{:02x}{:02x}".format(*(int(c) for c in rgb)),
+                "anchor_palm_mm": [round(float(v), 3) for v in anchor],
+            }
+        )
     # a forearm stub leaving the wrist (the renderer's radius, a third of its length)
     fa_radius = FOREARM_RADIUS_RATIO * float(glove.palm_size_mm[0])
     fa_start = np.array([0.0, y0 - rim - fa_radius, -rim])
@@ -142,15 +145,24 @@ def scene_config(glove: GloveProfile, camera: CameraModel, *, title: str = "") -
         "handedness": glove.handedness,
         "digits": digits,
         "palm": palm,
-        "forearm": {"a_mm": fa_start.round(3).tolist(), "b_mm": fa_end.round(3).tolist(),
-                    "radius_mm": round(fa_radius, 3)},
+        "forearm": {
+            "a_mm": fa_start.round(3).tolist(),
+            "b_mm": fa_end.round(3).tolist(),
+            "radius_mm": round(fa_radius, 3),
+        },
         "marker_size_mm": float(glove.marker.size_mm),
         "wrist_palm_mm": [round(float(v), 3) for v in glove.wrist_palm_mm],
         "view_target_mm": [round(float(v), 3) for v in target],
         "view_radius_mm": round(radius, 3),
         "skin_rgb": "#{:02x}{:02x}{:02x}".format(*SKIN_RGB),
-        "camera": {"width": camera.width, "height": camera.height, "fx": camera.fx,
-                   "fy": camera.fy, "cx": camera.cx, "cy": camera.cy},
+        "camera": {
+            "width": camera.width,
+            "height": camera.height,
+            "fx": camera.fx,
+            "fy": camera.fy,
+            "cx": camera.cx,
+            "cy": camera.cy,
+        },
     }
 
 
@@ -158,9 +170,16 @@ def _finite_or_none(x: float, digits: int) -> float | None:
     return round(float(x), digits) if math.isfinite(x) else None
 
 
-def frame_event(record: dict[str, Any], glove: GloveProfile, *, seq: int,
-                fps: float = math.nan, latency_ms: float = math.nan, image: bool = False,
-                replay: dict[str, Any] | None = None) -> dict[str, Any]:
+def frame_event(
+    record: dict[str, Any],
+    glove: GloveProfile,
+    *,
+    seq: int,
+    fps: float = math.nan,
+    latency_ms: float = math.nan,
+    image: bool = False,
+    replay: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """One frame as the page's event: what it draws and lists.
 
     Parameters
@@ -195,24 +214,26 @@ def frame_event(record: dict[str, Any], glove: GloveProfile, *, seq: int,
     digits = []
     for i, d in enumerate(glove.hand.digits):
         rd = rec_digits.get(d.name, {})
-        digits.append({
-            "name": d.name,
-            "status": rd.get("status", "lost"),
-            "confidence": rd.get("confidence", 0.0),
-            "joints_deg": {j: (None if math.isnan(angles[i, k])
-                               else round(math.degrees(angles[i, k]), 3))
-                           for k, j in enumerate(JOINT_NAMES[d.name])},
-            "radius_mm": round(float(d.radius_mm), 3),
-            "cap_radius_mm": round(float(d.cap_radius_mm), 3),
-            "joints_palm_mm": np.round(points[i], 3).tolist() if ok[i] else None,
-        })
+        digits.append(
+            {
+                "name": d.name,
+                "status": rd.get("status", "lost"),
+                "confidence": rd.get("confidence", 0.0),
+                "joints_deg": {
+                    j: (None if math.isnan(angles[i, k]) else round(math.degrees(angles[i, k]), 3))
+                    for k, j in enumerate(JOINT_NAMES[d.name])
+                },
+                "radius_mm": round(float(d.radius_mm), 3),
+                "cap_radius_mm": round(float(d.cap_radius_mm), 3),
+                "joints_palm_mm": np.round(points[i], 3).tolist() if ok[i] else None,
+            }
+        )
     palm = record.get("palm", {})
     return {
         "seq": int(seq),
         "frame": record.get("frame"),
         "timestamp_s": record.get("timestamp_s"),
-        "palm": {"status": palm.get("status", "lost"),
-                 "T_camera_palm": palm.get("T_camera_palm")},
+        "palm": {"status": palm.get("status", "lost"), "T_camera_palm": palm.get("T_camera_palm")},
         "wrist_palm_mm": [round(float(v), 3) for v in glove.wrist_palm_mm],
         "digits": digits,
         "fps": _finite_or_none(fps, 2),
@@ -301,9 +322,16 @@ class LiveView:
     must not write into an image after sending it.
     """
 
-    def __init__(self, *, glove: GloveProfile, camera: CameraModel, host: str = "127.0.0.1",
-                 port: int = 0, title: str = "imageglove live view",
-                 port_option: str = "--view PORT") -> None:
+    def __init__(
+        self,
+        *,
+        glove: GloveProfile,
+        camera: CameraModel,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        title: str = "imageglove live view",
+        port_option: str = "--view PORT",
+    ) -> None:
         self.glove = glove
         self.camera = camera
         self.host = host
@@ -332,16 +360,21 @@ class LiveView:
             self._server = server_type((host, int(port)), _Handler)
         except OSError as exc:
             if exc.errno == errno.EADDRINUSE:
-                raise InputError(f"port {port} is in use; pick another with "
-                                 f"{port_option}") from None
-            raise InputError(f"cannot serve the live view on {host}:{port} "
-                             f"({exc.strerror or exc}); check --host") from None
+                raise InputError(
+                    f"port {port} is in use; pick another with {port_option}"
+                ) from None
+            raise InputError(
+                f"cannot serve the live view on {host}:{port} ({exc.strerror or exc}); check --host"
+            ) from None
         self._server.view = self
         self.port: int = int(self._server.server_address[1])
         self._check_host = _is_loopback(host)
-        self._thread = threading.Thread(target=self._server.serve_forever,
-                                        kwargs={"poll_interval": 0.1},
-                                        name="imageglove-view", daemon=True)
+        self._thread = threading.Thread(
+            target=self._server.serve_forever,
+            kwargs={"poll_interval": 0.1},
+            name="imageglove-view",
+            daemon=True,
+        )
         self._thread.start()
 
     @property
@@ -374,8 +407,11 @@ class LiveView:
             seq = self._seq
             for sub in self._subscribers:
                 if sub.video:
-                    if image is not None and self._latest_video is not None \
-                            and sub.taken < self._latest_video.seq:
+                    if (
+                        image is not None
+                        and self._latest_video is not None
+                        and sub.taken < self._latest_video.seq
+                    ):
                         self.video_stats.dropped_one()
                 elif sub.taken < seq - 1:
                     self.stats.dropped_one()
@@ -458,9 +494,15 @@ class LiveView:
                 recent = list(self._latencies)
             latency = float(np.median(recent)) if recent else math.nan
             controls = self._controls
-            event = frame_event(frame.record, self.glove, seq=frame.seq, fps=frame.fps,
-                                latency_ms=latency, image=frame.image_bgr is not None,
-                                replay=controls.state() if controls is not None else None)
+            event = frame_event(
+                frame.record,
+                self.glove,
+                seq=frame.seq,
+                fps=frame.fps,
+                latency_ms=latency,
+                image=frame.image_bgr is not None,
+                replay=controls.state() if controls is not None else None,
+            )
             data = json.dumps(event, separators=(",", ":")).encode()
             self._event_cache = (frame.seq, data)
             return data
@@ -474,8 +516,9 @@ class LiveView:
                 return data
             if frame.image_bgr is None:
                 return None
-            ok, buf = cv2.imencode(".jpg", frame.image_bgr,
-                                   [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY])
+            ok, buf = cv2.imencode(
+                ".jpg", frame.image_bgr, [int(cv2.IMWRITE_JPEG_QUALITY), JPEG_QUALITY]
+            )
             if not ok:
                 return None
             data = buf.tobytes()
@@ -683,8 +726,14 @@ class Replay:
     ``/control`` when :meth:`LiveView.attach_controls` was given this replay).
     """
 
-    def __init__(self, records: Sequence[dict[str, Any]], sink: PoseSink, *, loop: bool = True,
-                 speed: float = 1.0) -> None:
+    def __init__(
+        self,
+        records: Sequence[dict[str, Any]],
+        sink: PoseSink,
+        *,
+        loop: bool = True,
+        speed: float = 1.0,
+    ) -> None:
         if not records:
             raise InputError("nothing to replay: no frames")
         if not (math.isfinite(speed) and speed > 0):
@@ -694,8 +743,9 @@ class Replay:
         self.loop = loop
         self.speed = float(speed)
         self.frames_sent = 0
-        self._intervals = _frame_intervals(np.array(
-            [float(r.get("timestamp_s", math.nan)) for r in self.records]))
+        self._intervals = _frame_intervals(
+            np.array([float(r.get("timestamp_s", math.nan)) for r in self.records])
+        )
         self._cond = threading.Condition()
         self._position = 0  # the next frame to send
         self._shown = 0  # the last frame sent
@@ -703,12 +753,12 @@ class Replay:
         self._seeked = False
         self._stopped = False
         self._finished = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="imageglove-replay",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._run, name="imageglove-replay", daemon=True)
 
     @classmethod
-    def from_file(cls, path: str | Path, sink: PoseSink, *, loop: bool = True,
-                  speed: float = 1.0) -> Replay:
+    def from_file(
+        cls, path: str | Path, sink: PoseSink, *, loop: bool = True, speed: float = 1.0
+    ) -> Replay:
         return cls(load_records(path), sink, loop=loop, speed=speed)
 
     def start(self) -> Replay:
@@ -738,8 +788,7 @@ class Replay:
     def state(self) -> dict[str, Any]:
         """``position`` (index of the frame last sent), ``frames``, ``playing``."""
         with self._cond:
-            return {"position": self._shown, "frames": len(self.records),
-                    "playing": self._playing}
+            return {"position": self._shown, "frames": len(self.records), "playing": self._playing}
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until the replay ends (never, when looping, until :meth:`close`); True when
@@ -798,16 +847,29 @@ class Replay:
             self._finished.set()
 
 
-def open_replay(path: str | Path, *, glove: GloveProfile, camera: CameraModel,
-                host: str = "127.0.0.1", port: int = 0, loop: bool = True,
-                speed: float = 1.0, port_option: str = "--port PORT"
-                ) -> tuple[LiveView, Replay]:
+def open_replay(
+    path: str | Path,
+    *,
+    glove: GloveProfile,
+    camera: CameraModel,
+    host: str = "127.0.0.1",
+    port: int = 0,
+    loop: bool = True,
+    speed: float = 1.0,
+    port_option: str = "--port PORT",
+) -> tuple[LiveView, Replay]:
     """``imageglove view poses.jsonl``: a :class:`LiveView` and a started :class:`Replay` of
     the recording into it, with the page's play/pause/seek wired to the replay. Close the
     replay, then the view."""
     records = load_records(path)
-    view = LiveView(glove=glove, camera=camera, host=host, port=port,
-                    title=f"imageglove view: {Path(path).name}", port_option=port_option)
+    view = LiveView(
+        glove=glove,
+        camera=camera,
+        host=host,
+        port=port,
+        title=f"imageglove view: {Path(path).name}",
+        port_option=port_option,
+    )
     try:
         player = Replay(records, view, loop=loop, speed=speed)
     except BaseException:
