@@ -93,7 +93,7 @@ def _records(
                 timestamp_s=i * dt,
                 palm_status="measured" if T is not None else "lost",
                 T_camera_palm=T,
-                digit_statuses=["tracked"] * 5,
+                digit_statuses=["seen"] * 5,
                 confidences=[1.0] * 5,
                 tips_px=np.zeros((5, 2)),
                 tips_camera=tips,

@@ -37,7 +37,7 @@ def _write_stream(path: Path, n: int) -> bytes:
                     timestamp_s=i / 30,
                     palm_status="measured",
                     T_camera_palm=T,
-                    digit_statuses=["tracked"] * 5,
+                    digit_statuses=["seen"] * 5,
                     confidences=[1.0] * 5,
                     tips_px=rng.uniform(0, 640, (5, 2)),
                     tips_camera=rng.uniform(0, 400, (5, 3)),

@@ -26,7 +26,7 @@ def _rec(
     tips: np.ndarray,
     angles: np.ndarray,
     *,
-    statuses=("fixed",) + ("tracked",) * 4,
+    statuses=("fixed",) + ("seen",) * 4,
     truth=None,
     palm="measured",
 ) -> dict:
@@ -96,7 +96,7 @@ def _stream(
     *,
     T: np.ndarray | None = None,
     start: int = 0,
-    statuses=("fixed",) + ("tracked",) * 4,
+    statuses=("fixed",) + ("seen",) * 4,
     truth=None,
     palm="measured",
     t0: float = 0.0,

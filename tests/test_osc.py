@@ -136,7 +136,7 @@ def make_record(
     *,
     frame: int = 7,
     palm_status: str = "measured",
-    statuses: tuple[str, ...] = ("tracked",) * 5,
+    statuses: tuple[str, ...] = ("seen",) * 5,
 ) -> dict:
     T = np.eye(4)
     T[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
@@ -149,7 +149,7 @@ def make_record(
         palm_status=palm_status,
         T_camera_palm=None if lost_palm else T,
         digit_statuses=statuses,
-        confidences=[0.9 if s == "tracked" else 0.0 for s in statuses],
+        confidences=[0.9 if s == "seen" else 0.0 for s in statuses],
         tips_px=rng.uniform(0, 640, size=(5, 2)),
         tips_camera=np.full((5, 3), np.nan) if lost_palm else tips,
         angles_rad=np.radians(rng.uniform(-20, 90, size=(5, 4))),
@@ -354,7 +354,7 @@ def test_one_bundle_per_frame_with_every_address_and_type_tag(
             rng,
             frame=2,
             palm_status="lost",
-            statuses=("tracked", "predicted", "lost", "fixed", "tracked"),
+            statuses=("seen", "predicted", "lost", "fixed", "seen"),
         ),
     ]
     sink = OscSink("127.0.0.1", raw.port)

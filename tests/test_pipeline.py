@@ -56,7 +56,7 @@ def test_pose_contents_and_statuses() -> None:
     assert pose.digit("thumb").confidence == 0.0
     for name in ("index", "middle", "ring", "little"):
         d = pose.digit(name)
-        assert d.status is DigitStatus.TRACKED and 0.0 < d.confidence <= 1.0
+        assert d.status is DigitStatus.SEEN and 0.0 < d.confidence <= 1.0
         # the tip in the camera frame is the palm-frame tip moved by the palm pose
         T = pose.T_camera_palm
         np.testing.assert_allclose(d.tip_camera, T[:3, :3] @ d.tip_palm + T[:3, 3])
@@ -84,7 +84,7 @@ def test_a_hidden_cap_is_reported_lost_by_the_thesis_method() -> None:
     pose = tracker.process(frame, 1 / 30)
     assert pose.digit("index").status is DigitStatus.LOST
     assert pose.digit("index").confidence == 0.0
-    assert pose.digit("middle").status is DigitStatus.TRACKED
+    assert pose.digit("middle").status is DigitStatus.SEEN
 
 
 @pytest.mark.parametrize(
@@ -181,7 +181,7 @@ def test_a_hidden_cap_is_predicted_then_lost_then_reacquired() -> None:
         d = tracker.process(frame, float(ts)).digit("index")
         statuses.append(d.status)
         confidences.append(d.confidence)
-    assert all(s is DigitStatus.TRACKED for s in statuses[:5])
+    assert all(s is DigitStatus.SEEN for s in statuses[:5])
     predicted = [k for k, s in enumerate(statuses) if s is DigitStatus.PREDICTED]
     lost = [k for k, s in enumerate(statuses) if s is DigitStatus.LOST]
     assert predicted and predicted[0] == 5 and lost and lost[0] > predicted[-1]
@@ -190,7 +190,7 @@ def test_a_hidden_cap_is_predicted_then_lost_then_reacquired() -> None:
     c = [confidences[k] for k in predicted]
     assert max(c) <= 0.5 and all(a >= b for a, b in zip(c[:-1], c[1:], strict=True))
     assert all(confidences[k] == 0.0 for k in lost)
-    assert statuses[21] is DigitStatus.TRACKED  # reacquired once visible again
+    assert statuses[21] is DigitStatus.SEEN  # reacquired once visible again
 
 
 def test_palm_is_predicted_over_a_short_gap_then_lost() -> None:
@@ -221,8 +221,8 @@ def test_palm_source_is_reported_and_the_thesis_detects_only() -> None:
         for img, ts in zip(seq.images, seq.timestamps_s, strict=True):
             pose = tracker.process(img, float(ts))
             if pose.palm_status is PalmStatus.MEASURED:
-                sources[m].add(pose.palm_source)
+                sources[m].add(pose.palm.source.value)
             else:
-                assert pose.palm_source is None
+                assert pose.palm.source is None
     assert sources[Method.THESIS] == {"detected"}
     assert sources[Method.FULL] - {"detected"}  # a covered marker is tracked, not lost

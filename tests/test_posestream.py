@@ -23,7 +23,7 @@ def _record(i: int, rng: np.random.Generator, *, lost_palm: bool = False) -> dic
         timestamp_s=i / 30,
         palm_status="lost" if lost_palm else "measured",
         T_camera_palm=None if lost_palm else T,
-        digit_statuses=["fixed", "tracked", "lost", "tracked", "predicted"],
+        digit_statuses=["fixed", "seen", "lost", "seen", "predicted"],
         confidences=[0, 0.9, 0, 0.8, 0.3],
         tips_px=tips_px,
         tips_camera=rng.normal(0, 50, (5, 3)),
@@ -42,7 +42,7 @@ def test_write_read_round_trip(tmp_path, rng: np.random.Generator) -> None:
     assert s.palm_status[3] == "lost" and np.all(np.isnan(s.T_camera_palm[3]))
     np.testing.assert_allclose(s.T_camera_palm[0], recs[0]["palm"]["T_camera_palm"])
     assert np.all(np.isnan(s.tips_px[:, 2]))
-    assert s.digit_status[0].tolist() == ["fixed", "tracked", "lost", "tracked", "predicted"]
+    assert s.digit_status[0].tolist() == ["fixed", "seen", "lost", "seen", "predicted"]
     # angles survive the degrees-by-name detour to 1e-3 degrees
     for i, r in enumerate(recs):
         deg = [list(d["joints_deg"].values()) for d in r["digits"].values()]

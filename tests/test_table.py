@@ -35,9 +35,9 @@ def _records(rng: np.random.Generator, n: int = 5) -> list[dict]:
         angles = rng.uniform(lim[..., 0], lim[..., 1])
         tips_px = rng.uniform(0, 640, (5, 2))
         tips = glove.hand.tips_palm(angles) @ T[:3, :3].T + T[:3, 3]
-        statuses = ["fixed", "tracked", "predicted", "lost", "tracked"]
+        statuses = ["fixed", "seen", "predicted", "lost", "seen"]
         palm_status = "measured"
-        source: str | None = ["detected", "partial", "tracked"][i % 3]
+        source: str | None = ["detected", "partial", "seen"][i % 3]
         if i == 2:  # the palm lost: no pose, no tips in the camera frame
             T, tips, palm_status, source = None, np.full((5, 3), np.nan), "lost", None
         tips_px[3] = np.nan  # the lost digit's cap is not seen

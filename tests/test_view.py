@@ -40,7 +40,7 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-STATUSES = ["fixed", "tracked", "predicted", "lost", "tracked"]
+STATUSES = ["fixed", "seen", "predicted", "lost", "seen"]
 
 
 @pytest.fixture(scope="module")

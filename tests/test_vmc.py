@@ -92,7 +92,7 @@ def record_for(
     *,
     frame: int = 0,
     palm_lost: bool = False,
-    statuses: tuple[str, ...] = ("tracked",) * 5,
+    statuses: tuple[str, ...] = ("seen",) * 5,
 ) -> dict:
     T = np.eye(4)
     T[2, 3] = 450.0
@@ -352,7 +352,7 @@ def test_lost_digits_and_lost_palm_still_send_every_bone() -> None:
         POSES["fist"],
         frame=1,
         palm_lost=True,
-        statuses=("lost", "predicted", "lost", "tracked", "fixed"),
+        statuses=("lost", "predicted", "lost", "seen", "fixed"),
     )
     r3 = record_for(POSES["fist"], frame=2)
     r3["digits"]["ring"]["joints_deg"]["pip"] = float("nan")  # not finite: keep the last

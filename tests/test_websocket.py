@@ -32,7 +32,7 @@ def _record(i: int, *, pip_deg: float = 30.0) -> dict[str, Any]:
         timestamp_s=i / 30,
         palm_status="measured",
         T_camera_palm=T,
-        digit_statuses=["fixed", "tracked", "tracked", "predicted", "lost"],
+        digit_statuses=["fixed", "seen", "seen", "predicted", "lost"],
         confidences=[0, 0.9, 0.8, 0, 0],
         tips_px=np.full((5, 2), 100.0),
         tips_camera=np.zeros((5, 3)),
@@ -61,8 +61,8 @@ def test_a_client_receives_pose_stream_objects() -> None:
         np.testing.assert_allclose(np.degrees(stream.angles_rad[:, 1, 2]), [0, 10, 20, 30, 40])
         assert stream.digit_status[0].tolist() == [
             "fixed",
-            "tracked",
-            "tracked",
+            "seen",
+            "seen",
             "predicted",
             "lost",
         ]

@@ -41,7 +41,7 @@ def truth_record(frame_index: int, timestamp_s: float, truth: FrameTruth) -> dic
         timestamp_s=timestamp_s,
         palm_status="measured",
         T_camera_palm=truth.T_camera_palm,
-        digit_statuses=["tracked"] * 5,
+        digit_statuses=["seen"] * 5,
         confidences=[1.0] * 5,
         tips_px=truth.tips_px,
         tips_camera=truth.tips_camera,

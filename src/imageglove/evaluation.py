@@ -215,7 +215,7 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
     palm_ok = estimate.palm_status[ie] != "lost"
     measured = estimate.palm_status[ie] == "measured"
     st = estimate.digit_status[ie]
-    tracked = st == "tracked"
+    tracked = st == "seen"
     out: dict[str, Any] = {"frames": int(common.size)}
 
     # fingertips (camera frame, mm)

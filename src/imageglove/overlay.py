@@ -42,7 +42,7 @@ def annotate(
             px = px[:-1].reshape(5, 4, 2)
             for i, d in enumerate(pose.digits):
                 status = d.status.value
-                color = colors[i] if status == "tracked" else _GREY
+                color = colors[i] if status == "seen" else _GREY
                 thick = 1 if status == "fixed" else 2
                 chain = [w, *px[i]]
                 for a, b in zip(chain[:-1], chain[1:], strict=True):

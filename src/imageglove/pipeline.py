@@ -34,6 +34,7 @@ from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
 from imageglove.ik import CCDOptions, solve_ccd
 from imageglove.marker import MarkerDetector, MarkerPose
+from imageglove.pose import DigitPose, DigitStatus, HandPose, PalmPose, PalmStatus
 from imageglove.tracking import (
     BranchPredictor,
     BranchSettings,
@@ -49,19 +50,6 @@ class Method(str, Enum):
 
     THESIS = "thesis"  # trajectory + CCD, abduction at mid-range, thumb fixed
     FULL = "full"  # ray ∩ coupled-tip surface: abduction and thumb, filtered over time
-
-
-class DigitStatus(str, Enum):
-    TRACKED = "tracked"  # measured from its cap in this frame
-    PREDICTED = "predicted"  # not seen now; carried from recent frames
-    LOST = "lost"  # not seen; the angles shown are the last known, not a measurement
-    FIXED = "fixed"  # not estimated by this method (the thesis's thumb)
-
-
-class PalmStatus(str, Enum):
-    MEASURED = "measured"
-    PREDICTED = "predicted"
-    LOST = "lost"
 
 
 #: The thesis keeps the thumb rigid; this is the pose it is held in (degrees, chain order:
@@ -85,55 +73,6 @@ class TrackerOptions:
     thumb_fixed_deg: tuple[float, float, float, float] = THESIS_THUMB_DEG
     filters: FilterSettings = field(default_factory=FilterSettings)
     gaps: GapPolicy = field(default_factory=GapPolicy)
-
-
-@dataclass(frozen=True)
-class DigitPose:
-    """One digit in one frame.
-
-    ``tip_px`` (2,) pixels of the cap centroid (NaN when not seen); ``tip_camera`` and
-    ``tip_palm`` (3,) mm, the tip of the estimated skeleton (NaN without a palm pose);
-    ``angles_rad`` (4,) anatomical chain order; ``gap_mm`` ray–trajectory distance (NaN when
-    not measured); ``ik_residual_mm`` and ``ik_iterations`` from the solver.
-    """
-
-    name: str
-    status: DigitStatus
-    confidence: float
-    tip_px: np.ndarray
-    tip_camera: np.ndarray
-    tip_palm: np.ndarray
-    angles_rad: np.ndarray
-    gap_mm: float = math.nan
-    ik_residual_mm: float = math.nan
-    ik_iterations: int = 0
-
-
-@dataclass(frozen=True)
-class HandPose:
-    """The whole hand in one frame.
-
-    ``T_camera_palm`` (4, 4) mm, or None when the palm is lost; ``digits`` in ``DIGITS``
-    order; ``timings_ms`` per stage (thesis table 5.1's spirit).
-    """
-
-    frame_index: int
-    timestamp_s: float
-    palm_status: PalmStatus
-    T_camera_palm: np.ndarray | None
-    marker_error_px: float
-    digits: tuple[DigitPose, ...]
-    timings_ms: dict[str, float]
-    #: what a measured palm pose came from: "detected" (the whole marker), "partial" (a
-    #: covered corner), "tracked" (its visible edges); None when not measured
-    palm_source: str | None = None
-
-    def digit(self, name: str) -> DigitPose:
-        return self.digits[DIGITS.index(name)]
-
-    def angles_rad(self) -> np.ndarray:
-        """(5, 4) radians."""
-        return np.stack([d.angles_rad for d in self.digits])
 
 
 #: The share of last frame's angular velocity carried into where a local fit starts when
@@ -204,7 +143,7 @@ def hand_workspace_palm(glove: GloveProfile, *, samples: int = 9) -> np.ndarray:
 
 
 _NAN2 = np.full(2, np.nan)
-_NAN3 = np.full(3, np.nan)
+_NAN43 = np.full((4, 3), np.nan)
 
 
 def check_frame(frame_bgr: object, camera: CameraModel) -> np.ndarray:
@@ -311,21 +250,18 @@ class Tracker:
         t2 = time.perf_counter()
         timings["caps_ms"] = (t2 - t1) * 1e3
         if T_meas is None or T_out is None:
-            pose = self._lost(caps.pixels, ts, timings)
+            digits = self._lost(caps.pixels, timings)
+            palm = PalmPose(PalmStatus.LOST)
         else:
             digits = self._digits(T_meas, T_out, caps, ts, palm_weight, timings)
-            error = math.nan if marker is None else float(marker.reprojection_error_px)
-            pose = HandPose(
-                self._frame_index,
-                ts,
+            palm = PalmPose(
                 palm_status,
-                T_out.copy(),
-                error,
-                digits,
-                timings,
-                palm_source=None if marker is None else marker.source.value,
+                T_out,
+                math.nan if marker is None else float(marker.reprojection_error_px),
+                None if marker is None else marker.source.value,
             )
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
+        pose = HandPose(self._frame_index, ts, palm, digits, self.options.method.value, timings)
         self._frame_index += 1
         return pose
 
@@ -429,7 +365,7 @@ class Tracker:
                 self._last_seen_s[i] = ts
                 found.append(
                     (
-                        DigitStatus.TRACKED,
+                        DigitStatus.SEEN,
                         confidence,
                         px,
                         angles.copy(),
@@ -444,17 +380,17 @@ class Tracker:
             else:
                 c, status = 0.0, DigitStatus.LOST
             found.append((status, c, px if caps.seen[i] else _NAN2, self._angles[i].copy(), {}))
-        tips = hand.tips_palm(np.stack([f[3] for f in found]))
-        tips_camera = tips @ T_out[:3, :3].T + T_out[:3, 3]
+        joints = hand.joint_points_palm(np.stack([f[3] for f in found]))  # (5, 4, 3)
+        joints_camera = joints @ T_out[:3, :3].T + T_out[:3, 3]
         digits = [
-            DigitPose(name, status, c, px, tips_camera[i], tips[i], angles, **extra)
+            DigitPose(name, status, c, angles, joints[i], joints_camera[i], px, **extra)
             for i, (name, (status, c, px, angles, extra)) in enumerate(
                 zip(DIGITS, found, strict=True)
             )
         ]
         timings["fingertip_ms"] = t_fingertip * 1e3
         timings["ik_ms"] = t_ik * 1e3
-        self._tracked_last = np.array([d.status is DigitStatus.TRACKED for d in digits])
+        self._tracked_last = np.array([d.status is DigitStatus.SEEN for d in digits])
         return tuple(digits)
 
     def _continuity_guess(self, i: int, ts: float) -> np.ndarray:
@@ -529,10 +465,18 @@ class Tracker:
         """The image box the hand can occupy given the palm pose (None: the whole frame)."""
         return hand_box(T_camera_palm, self._workspace_palm, self.camera)
 
-    def _lost(self, pixels: np.ndarray, timestamp_s: float, timings: dict[str, float]) -> HandPose:
+    def _lost(self, pixels: np.ndarray, timings: dict[str, float]) -> tuple[DigitPose, ...]:
+        """Every digit lost with the palm: the last angles, no camera-frame position."""
+        joints = self.glove.hand.joint_points_palm(self._angles)
         digits = tuple(
             DigitPose(
-                name, DigitStatus.LOST, 0.0, pixels[i].copy(), _NAN3, _NAN3, self._angles[i].copy()
+                name,
+                DigitStatus.LOST,
+                0.0,
+                self._angles[i].copy(),
+                joints[i],
+                _NAN43,
+                pixels[i].copy(),
             )
             for i, name in enumerate(DIGITS)
         )
@@ -541,6 +485,4 @@ class Tracker:
         self._tracked_last = np.zeros(5, dtype=bool)
         for f in self._angle_filters:
             f.reset()
-        return HandPose(
-            self._frame_index, float(timestamp_s), PalmStatus.LOST, None, math.nan, digits, timings
-        )
+        return digits

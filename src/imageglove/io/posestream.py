@@ -23,7 +23,9 @@ FORMAT_NAME = "imageglove-poses"
 FORMAT_VERSION = 1
 
 PALM_STATUSES = ("measured", "predicted", "lost")
-DIGIT_STATUSES = ("tracked", "predicted", "lost", "fixed")
+DIGIT_STATUSES = ("seen", "predicted", "lost", "fixed")
+#: statuses of earlier versions, read as today's
+OLD_DIGIT_STATUSES = {"tracked": "seen"}
 
 
 def _list(a: np.ndarray | None, digits: int = 4) -> list | None:
@@ -180,9 +182,10 @@ def _parse(rec: Any, where: str) -> tuple:
         statuses, conf, px, cam, ang = [], [], [], [], []
         for name in DIGITS:
             d = rec["digits"][name]
-            if d["status"] not in DIGIT_STATUSES:
+            status = OLD_DIGIT_STATUSES.get(d["status"], d["status"])
+            if status not in DIGIT_STATUSES:
                 raise InputError(f"{where}: digit {name}: unknown status {d['status']!r}")
-            statuses.append(d["status"])
+            statuses.append(status)
             conf.append(float(d["confidence"]))
             px.append(_array(d["tip_px"], (2,), f"{where}: {name}.tip_px"))
             cam.append(_array(d["tip_camera_mm"], (3,), f"{where}: {name}.tip_camera_mm"))
@@ -267,7 +270,7 @@ def hand_pose_record(pose: Any) -> dict[str, Any]:
         tips_px=np.stack([d.tip_px for d in pose.digits]),
         tips_camera=np.stack([d.tip_camera for d in pose.digits]),
         angles_rad=pose.angles_rad(),
-        marker_error_px=pose.marker_error_px,
-        palm_source=pose.palm_source,
+        marker_error_px=pose.palm.marker_error_px,
+        palm_source=None if pose.palm.source is None else pose.palm.source.value,
         timings_ms=pose.timings_ms,
     )
