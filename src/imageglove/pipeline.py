@@ -34,7 +34,7 @@ from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
 from imageglove.ik import CCDOptions, solve_ccd
 from imageglove.marker import MarkerDetector, MarkerPose
-from imageglove.pose import DigitPose, DigitStatus, HandPose, PalmPose, PalmStatus
+from imageglove.pose import DigitPose, DigitStatus, HandPose, PalmPose, PalmSource, PalmStatus
 from imageglove.tracking import (
     BranchPredictor,
     BranchSettings,
@@ -258,7 +258,7 @@ class Tracker:
                 palm_status,
                 T_out,
                 math.nan if marker is None else float(marker.reprojection_error_px),
-                None if marker is None else marker.source.value,
+                None if marker is None else PalmSource(marker.source.value),
             )
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
         pose = HandPose(self._frame_index, ts, palm, digits, self.options.method.value, timings)
