@@ -675,7 +675,7 @@ def test_search_near_last_corners_then_the_whole_frame(
         calls.append(gray.shape)
         return real(gray, aruco_detector, marker_id)
 
-    monkeypatch.setattr(marker_module, "detect_corners", spy)
+    monkeypatch.setattr(marker_module.detection, "detect_corners", spy)
     first = detector.detect(frames[0])
     near = detector.detect(frames[1])  # small motion: found in the region alone
     assert first is not None and near is not None

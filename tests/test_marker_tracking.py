@@ -376,7 +376,7 @@ def test_a_fast_jump_is_followed_by_optical_flow(
     position_mm, rotation_deg = errors(pose, T1)
     assert position_mm < 1.0 and rotation_deg < 0.5
 
-    monkeypatch.setattr(marker_module, "flow_start_pose", lambda *args, **kwargs: None)
+    monkeypatch.setattr(marker_module.tracking, "flow_start_pose", lambda *args, **kwargs: None)
     without_flow = MarkerDetector(SPEC, camera)
     assert without_flow.detect(clean) is not None
     assert without_flow.detect(frame) is None
