@@ -28,6 +28,12 @@ from imageglove.hand import (
     handedness_sign,
     s_curve_coupling,
 )
+from imageglove.marker.params import (
+    DEFAULT_MARKER_PARAMS,
+    MarkerParams,
+    params_from_table,
+    params_to_table,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -127,7 +133,8 @@ class GloveProfile:
     palm's (width, length) for display and rendering; ``hand_length_mm`` is the wrist
     crease to the middle fingertip. ``colors`` is the cap colour model learned from the
     user's camera (``imageglove calibrate colors``); None tracks by ``cap_colors_rgb``'s
-    hues alone (``color.build_lut``).
+    hues alone (``color.build_lut``). ``marker_params`` tunes the palm-marker detector
+    (the profile's optional ``[marker.params]`` table; the defaults without one).
     """
 
     hand: HandModel
@@ -137,8 +144,13 @@ class GloveProfile:
     palm_size_mm: tuple[float, float]
     wrist_palm_mm: np.ndarray = field(default_factory=lambda: np.zeros(3))
     colors: ColorModel | None = None
+    marker_params: MarkerParams = DEFAULT_MARKER_PARAMS
 
     def __post_init__(self) -> None:
+        if not isinstance(self.marker_params, MarkerParams):
+            raise InputError(
+                f"marker_params must be a MarkerParams, got {type(self.marker_params).__name__}"
+            )
         c = np.asarray(self.cap_colors_rgb)
         if c.shape != (5, 3):
             raise InputError(f"cap colours must be five RGB triples, got shape {c.shape}")
@@ -300,6 +312,7 @@ def glove_to_toml(glove: GloveProfile) -> str:
         f'dictionary = "{glove.marker.dictionary}"',
         f"id = {int(glove.marker.marker_id)}",
         f"size_mm = {_fmt(glove.marker.size_mm)}  # printed side of the black square",
+        *_marker_params_toml(glove.marker_params),
         "",
         "[caps]  # reference sRGB colour of each fingertip cap",
     ]
@@ -330,6 +343,23 @@ def glove_to_toml(glove: GloveProfile) -> str:
 
 def _exact(x: float) -> str:
     return repr(float(x))  # the learned model's covariances are ~1e-5: keep every digit
+
+
+def _marker_params_toml(params: MarkerParams) -> list[str]:
+    """The ``[marker.params]`` table: only the values that differ from the defaults."""
+    changed = params_to_table(params)
+    if not changed:
+        return []
+    lines = ["", "[marker.params]  # detector tuning that differs from the defaults"]
+    for key, value in changed.items():
+        if isinstance(value, list):
+            text = "[" + ", ".join(_exact(x) for x in value) + "]"
+        elif isinstance(value, int):
+            text = str(value)
+        else:
+            text = _exact(value)
+        lines.append(f"{key} = {text}")
+    return lines
 
 
 def _gaussian_toml(g: ColorGaussian) -> list[str]:
@@ -480,6 +510,12 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         marker = MarkerSpec(m.text("dictionary"), int(mid), m.number("size_mm"))
     except InputError as exc:
         raise InputError(f"{where}.marker: {exc}") from None
+    marker_params = DEFAULT_MARKER_PARAMS
+    if "params" in m.table:
+        raw = m.table["params"]
+        if not isinstance(raw, dict):
+            raise InputError(f"{where}: marker.params must be a table ([marker.params])")
+        marker_params = params_from_table(raw, f"{where}: marker.params")
     caps = f.table_("caps")
     colors = []
     for name in DIGITS:
@@ -552,6 +588,7 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         palm_size_mm=(float(palm[0]), float(palm[1])),
         wrist_palm_mm=wrist,
         colors=_colors_from(f.table_("colors")) if "colors" in data else None,
+        marker_params=marker_params,
     )
 
 

@@ -179,7 +179,9 @@ class Tracker:
         self._full = self.options.method is Method.FULL
         # the thesis detects the whole marker or nothing (ARToolKit); the full method also
         # checks every detection against the printed pattern and tracks it when covered
-        self._marker = MarkerDetector(glove.marker, camera, track_partial=self._full)
+        self._marker = MarkerDetector(
+            glove.marker, camera, params=glove.marker_params, track_partial=self._full
+        )
         self._caps = CapDetector(lut_for(glove))
         self._workspace_palm = hand_workspace_palm(glove)
         self._trajectories: tuple[Trajectory, ...] = tuple(

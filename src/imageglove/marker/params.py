@@ -132,8 +132,8 @@ class MarkerParams:
     #: Search in the later passes, px (at most ``coarse_reach_cells``): as far as ArUco's
     #: corners may be off (``edge_search_px``).
     fine_reach_px: float = _param(1.5, "float", lo=0.0, lo_open=True)
-    #: Most passes of search-and-fit in ``fit_pattern_pose``: a start within a third of a
-    #: cell settles in two or three...
+    #: Most passes of search-and-fit in ``fit_pattern_pose``: a bound on the work per fit,
+    #: which usually stops earlier...
     fit_max_passes: int = _param(5, "int", lo=1)
     #: ...and the fit stops after a fine pass that moved the marker's corners by less than
     #: this (px), well under the edge points' noise.
@@ -148,9 +148,11 @@ class MarkerParams:
     #: Half-window of the gradient centroid on a pattern edge, in cells (a quarter cell
     #: stays clear of the next edge, half a cell on)...
     window_cells: float = _param(0.25, "float", lo=0.0, lo_open=True)
-    #: ...and its limits, px: at least enough pixels for a blurred step...
+    #: ...and its limits, px: at least one and a half pixels wide, so that a small marker's
+    #: window still holds the whole of a blurred step...
     window_min_px: float = _param(0.75, "float", lo=0.0, lo_open=True)
-    #: ...and at most the width of the blur the refinement expects.
+    #: ...and at most five pixels wide, so that a large marker's window takes in the step,
+    #: not the noise of the cells on either side.
     window_max_px: float = _param(2.5, "float", lo=0.0, lo_open=True)
     #: Edges across cells smaller than this (px) are not searched: too few pixels to tell
     #: ink from paper.
@@ -231,8 +233,8 @@ class MarkerParams:
     #: Frames a held pose stays a starting point for tracking: beyond that the hand may be
     #: anywhere and the whole frame is searched.
     track_max_age_frames: int = _param(2, "int", lo=0)
-    #: Lucas-Kanade window for the pattern's corner features, px: a few cells of a marker
-    #: at arm's length...
+    #: Lucas-Kanade window for the pattern's corner features, px: about one cell of a 40 mm
+    #: marker at 450 mm (600 px focal length), the texture around one feature...
     flow_window_px: int = _param(11, "int", lo=3)
     #: ...pyramid levels above the image (each doubles the motion it follows)...
     flow_levels: int = _param(2, "int", lo=0)
