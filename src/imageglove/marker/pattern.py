@@ -13,8 +13,8 @@ from frame to frame; and a fit counts only when the edges found pin it down
 (``accept_pattern_fit``): enough well-spread edges, a small covariance, and cells that
 read the print. Otherwise the answer is None rather than a confident wrong pose.
 
-The edges are located as in ``refinement``: a windowed gradient centroid, which a
-symmetric blur does not move.
+The edges are located as the outer ones are (``refinement.gradient_centroid``): a
+windowed gradient centroid, which a symmetric blur does not move.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from imageglove.camera import CameraModel
 from imageglove.marker.detection import aruco_dictionary, cells_per_side
 from imageglove.marker.params import DEFAULT_MARKER_PARAMS, MarkerParams
 from imageglove.marker.pose import orthonormal, rotation_angle_rad
-from imageglove.marker.refinement import bilinear, spaced
+from imageglove.marker.refinement import bilinear, gradient_centroid, spaced
 
 if TYPE_CHECKING:  # glove.py reads MarkerParams from this package
     from imageglove.glove import MarkerSpec
@@ -595,28 +595,15 @@ def _edge_offsets(
     params: MarkerParams,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Offsets (N,) px along ``normal_px`` from ``base_px`` (N, 2) to each profile's
-    dark-to-light step, and the step's windowed rise (N,) (0: none): the gradient centroid
-    within ``half_window_px`` of the steepest rise, re-centred ``params.window_iterations`` times,
-    on a profile over ``±(reach_px + half_window_px)``."""
+    dark-to-light step, and the step's windowed rise (N,) (0: none): ``gradient_centroid``
+    within ``half_window_px``, on a profile over ``±(reach_px + half_window_px)``."""
     across = spaced(-1.0, 1.0, params.fit_profile_points)
     offsets = (reach_px + half_window_px)[:, None] * across
     points = base_px[:, None, :] + offsets[..., None] * normal_px[:, None, :]
     rise = np.maximum(np.diff(bilinear(gray, points), axis=1), 0.0)  # (N, P - 1)
-    start, stop = offsets[:, :-1], offsets[:, 1:]
-    mid = 0.5 * (start + stop)
-    step = stop[:, :1] - start[:, :1]
-    h = half_window_px[:, None]
-    shift = np.take_along_axis(mid, rise.argmax(axis=1, keepdims=True), axis=1)  # (N, 1)
-    weight = np.zeros_like(shift)
-    for _ in range(params.window_iterations):
-        inside = np.clip(np.minimum(stop, shift + h) - np.maximum(start, shift - h), 0.0, step)
-        windowed = rise * (inside / step)
-        weight = windowed.sum(axis=1, keepdims=True)
-        shift = np.where(
-            weight > 0.0,
-            (windowed * mid).sum(axis=1, keepdims=True) / np.maximum(weight, 1e-12),
-            shift,
-        )
+    shift, weight = gradient_centroid(
+        rise, offsets, half_window_px[:, None], iterations=params.window_iterations
+    )
     return shift[:, 0], weight[:, 0]
 
 

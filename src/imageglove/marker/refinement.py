@@ -7,6 +7,9 @@ coordinates, so lens distortion does not bend it) is the edge; consecutive lines
 in the corners. A gradient centroid does not move under a symmetric blur, and intersecting
 lines ignores the blurred tips of the corners, which pull corner-only methods
 (``cv2.cornerSubPix``, ``CORNER_REFINE_SUBPIX``) inward.
+
+That edge locator, ``gradient_centroid``, is the package's one answer to blur: the
+printed pattern's inner edges (``pattern``) are located with it too.
 """
 
 from __future__ import annotations
@@ -95,6 +98,52 @@ def bilinear(gray: np.ndarray, points_px: np.ndarray) -> np.ndarray:
     return top + (bottom - top) * fv
 
 
+def gradient_centroid(
+    rise: np.ndarray, offsets_px: np.ndarray, half_window_px: np.ndarray, *, iterations: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where each profile's dark-to-light step is, in a way a symmetric blur does not move.
+
+    The centroid of the profile's rise in a window of ``±half_window_px``, started at the
+    steepest rise and moved onto its own centroid ``iterations`` times, so that it sits
+    symmetric about the step. Each difference counts with the fraction of its interval
+    inside the window: a window that moves by less than a sample step still moves the
+    centroid, free of the sampling grid's phase.
+
+    Parameters
+    ----------
+    rise : (..., P - 1) float64
+        Each profile's positive differences between consecutive samples.
+    offsets_px : (..., P) float64, pixels
+        The samples' positions along their profile (evenly spaced), broadcasting against
+        ``rise``'s leading axes.
+    half_window_px : (..., 1) float64, pixels
+    iterations : int, >= 1
+
+    Returns
+    -------
+    shift : (..., 1) float64, pixels
+        The step's position along its profile.
+    weight : (..., 1) float64
+        The rise inside the last window (0: no step).
+    """
+    start, stop = offsets_px[..., :-1], offsets_px[..., 1:]
+    mid = 0.5 * (start + stop)
+    step = stop[..., :1] - start[..., :1]
+    h = half_window_px
+    shift = np.take_along_axis(mid, rise.argmax(axis=-1, keepdims=True), axis=-1)
+    weight = np.zeros_like(shift)
+    for _ in range(iterations):
+        inside = np.clip(np.minimum(stop, shift + h) - np.maximum(start, shift - h), 0.0, step)
+        windowed = rise * (inside / step)
+        weight = windowed.sum(axis=-1, keepdims=True)
+        shift = np.where(
+            weight > 0.0,
+            (windowed * mid).sum(axis=-1, keepdims=True) / np.maximum(weight, 1e-12),
+            shift,
+        )
+    return shift, weight
+
+
 @cache
 def spaced(lo: float, hi: float, n: int) -> np.ndarray:
     """``np.linspace(lo, hi, n)``, computed once per arguments (read-only)."""
@@ -142,25 +191,11 @@ def _fit_edges(
     offsets = reach[:, None] * spaced(-1.0, 1.0, params.profile_points)  # (4, P) px outward
     points = base[:, :, None, :] + offsets[:, None, :, None] * outward[:, None, None, :]
     rise = np.maximum(np.diff(bilinear(gray, points), axis=2), 0.0)  # (4, S, P - 1)
-    # Each profile's edge: the gradient centroid in a window of ±h, started at the steepest
-    # rise and moved onto its own centroid, so that it sits symmetric about the edge and
-    # reaches neither the data cells nor beyond the white margin. Each difference counts
-    # with the fraction of its interval inside the window: a window that moves by less than
-    # a sample step still moves the centroid, free of the sampling grid's phase.
-    start, stop = offsets[:, None, :-1], offsets[:, None, 1:]  # (4, 1, P - 1)
-    mid = 0.5 * (start + stop)
-    step = stop[..., :1] - start[..., :1]
-    h = half_width[:, None, None]
-    shift = np.take_along_axis(mid, rise.argmax(axis=2, keepdims=True), axis=2)  # (4, S, 1)
-    for _ in range(params.window_iterations):
-        inside = np.clip(np.minimum(stop, shift + h) - np.maximum(start, shift - h), 0.0, step)
-        windowed = rise * (inside / step)
-        weight = windowed.sum(axis=2, keepdims=True)  # (4, S, 1)
-        shift = np.where(
-            weight > 0.0,
-            (windowed * mid).sum(axis=2, keepdims=True) / np.maximum(weight, 1e-12),
-            shift,
-        )
+    # Within ±h of the step: the border's outer edge, not the data cells or whatever lies
+    # beyond the white margin.
+    shift, weight = gradient_centroid(
+        rise, offsets[:, None, :], half_width[:, None, None], iterations=params.window_iterations
+    )  # (4, S, 1)
     weight = weight[..., 0]  # (4, S)
     total = weight.sum(axis=1)
     if total.min() <= 0.0:
