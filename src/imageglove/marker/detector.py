@@ -69,16 +69,16 @@ class MarkerDetector:
       ``corner_disagreement_rms``), it is returned as ``MarkerSource.DETECTED`` with
       ArUco's corners: the edges pin the rotation down better than four corners can,
       which are weakest near frontal views. If the edges pin nothing down, the corners'
-      pose. If the fit disagrees with the corners, a corner or an
-      outline edge is covered and bent them, and the decisive best fit from the corners'
-      pose, from both poses of the edges' own corners (``pattern_corners``) and from where
-      tracking would start is returned (``MarkerSource.PARTIAL``), or None when no fit
-      decides (``best_pattern_fit``);
+      pose. If the fit disagrees with the corners, a corner or an outline edge is covered
+      and bent them, and the decisive best fit from the corners' pose, from both poses of
+      the edges' own corners (``pattern_corners``) and from where tracking would start is
+      returned (``MarkerSource.PARTIAL``), or None when no fit decides
+      (``best_pattern_fit``);
     - when ArUco does not find it near last frame's marker, the pose is fitted to the
       visible edges, starting from last frame's pose moved on by last frame's motion, then
       from last frame's pose, then from optical flow (``MarkerSource.TRACKED``; for up to
-      ``MarkerParams.track_max_age_frames`` frames after the last pose), before the whole frame is
-      searched;
+      ``MarkerParams.track_max_age_frames`` frames after the last pose), before the whole
+      frame is searched;
     - a fit is returned only if ``accept_pattern_fit`` holds. A marker covered from the
       first frame on has nothing to be tracked from: it is found when ArUco finds it.
 
