@@ -32,6 +32,12 @@ EXPERIMENTS: tuple[str, ...] = tuple(m.value for m in THESIS_EXPERIMENTS)
 FPS = 30.0
 #: Prefix of the conditions made from recorded motions (``synth/mocap.py``).
 MOCAP_PREFIX = "mocap:"
+#: What this module's figures are: the rendered hand is the tracker's own profile
+#: (``bench_population`` measures other hands).
+MODEL_FIGURE_LABEL = (
+    "model figure: the tracker's own hand model (the rendered hand is the profile's "
+    "hand; not an accuracy for other hands: see the population bench)"
+)
 
 
 def truth_record(frame_index: int, timestamp_s: float, truth: FrameTruth) -> dict[str, Any]:
@@ -715,6 +721,7 @@ def run_bench(
     return {
         "format": "imageglove-bench",
         "version": 1,
+        "model_figure": MODEL_FIGURE_LABEL,
         "config": {
             "frames_per_experiment": config.frames_per_experiment,
             "frames_per_condition": config.frames_per_condition,

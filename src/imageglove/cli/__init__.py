@@ -92,6 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     b.add_argument("--seed", type=int, default=0)
     b.add_argument(
+        "--population",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"synthetic wearers of the population bench (default {BENCH_WEARERS}, "
+        f"--quick {BENCH_QUICK_WEARERS}; 0: none), each tracked with its 'glove init' profile",
+    )
+    b.add_argument(
         "--method",
         action="append",
         choices=method_choices(),
@@ -231,6 +239,9 @@ def cmd_score(a: argparse.Namespace) -> int:
 #: Frames per experiment and per condition motion of ``imageglove bench`` and ``--quick``.
 BENCH_FRAMES = 90
 BENCH_QUICK_FRAMES = 30
+#: Wearers of the population bench (``bench_population``) of ``bench`` and ``--quick``.
+BENCH_WEARERS = 30
+BENCH_QUICK_WEARERS = 6
 
 
 def cmd_bench(a: argparse.Namespace) -> int:
@@ -258,11 +269,36 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     report = run_bench(cfg, progress=None if a.json else progress)
+    wearers = (
+        a.population
+        if a.population is not None
+        else (BENCH_QUICK_WEARERS if a.quick else BENCH_WEARERS)
+    )
+    if wearers < 0:
+        raise InputError(f"--population must be 0 or more wearers, got {wearers}")
+    if wearers > 0:
+        from imageglove.bench_population import PopulationConfig, run_population
+
+        pop_bar = [] if a.json else [Progress(1, "population (render + track)")]
+
+        def pop_progress(done: int, total: int) -> None:
+            pop_bar[0].total = total
+            pop_bar[0]()
+
+        report["population"] = run_population(
+            PopulationConfig(
+                wearers=wearers, frames_per_motion=frames, seed=a.seed, methods=methods
+            ),
+            progress=pop_progress if pop_bar else None,
+        )
     report["config"]["wall_time_s"] = round(time.perf_counter() - t0, 1)
     if a.json:
         print(json.dumps(report, indent=2))
     else:
+        from imageglove.bench import MODEL_FIGURE_LABEL
+
         names = [m.value for m in methods]
+        print(MODEL_FIGURE_LABEL)
         print(format_table(summary_columns(report, names)))
         rows = condition_rows(report, names)
         if rows:
@@ -274,6 +310,11 @@ def cmd_bench(a: argparse.Namespace) -> int:
                 "covered; jitter: mm; lag: frames"
             )
             print(format_conditions_table(rows))
+        if "population" in report:
+            from imageglove.bench_population import format_population
+
+            print()
+            print(format_population(report["population"]))
         print(f"\nbench: {report['config']['wall_time_s']:.0f} s wall time")
     return 0
 
