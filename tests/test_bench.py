@@ -183,7 +183,10 @@ def test_image_motion_of_the_sweep() -> None:
 
 
 def test_bench_command_prints_both_tables(capsys) -> None:
-    assert main(["bench", "--frames", "3", "--conditions", "still", "occluded"]) == 0
+    assert (
+        main(["bench", "--frames", "3", "--conditions", "still", "occluded", "--population", "0"])
+        == 0
+    )
     out = capsys.readouterr().out
     assert "fingertip error" in out
     lines = out.splitlines()
@@ -205,6 +208,7 @@ def test_bench_command_prints_both_tables(capsys) -> None:
         (["bench", "--conditions", "nope"], "unknown condition(s) nope"),
         (["bench", "--quick", "--frames", "5"], "not allowed with argument"),
         (["bench", "--frames", "1", "--conditions"], "at least 2"),
+        (["bench", "--population", "-1", "--conditions"], "--population must be 0 or more"),
     ],
 )
 def test_bench_command_rejects_bad_options(args: list[str], needle: str, capsys) -> None:

@@ -84,7 +84,8 @@ def test_glove_init_and_check(tmp_path: Path, capsys) -> None:
 
 def test_bench_json_has_the_promised_summary(capsys) -> None:
     code, out, _ = run(
-        ["bench", "--json", "--frames", "4", "--conditions", "still", "sweep"], capsys
+        ["bench", "--json", "--frames", "4", "--conditions", "still", "sweep", "--population", "0"],
+        capsys,
     )
     assert code == 0
     report = json.loads(out)

@@ -310,7 +310,7 @@ def run_population(
 
     per_wearer: list[dict[str, Any]] = []
     tips: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {m.value: [] for m in config.methods}
-    durations = []
+    durations: list[float] = []
     clips: tuple[str, ...] = ()
     for w in wearers:
         if total == 0:

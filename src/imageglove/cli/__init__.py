@@ -260,6 +260,13 @@ def cmd_bench(a: argparse.Namespace) -> int:
         methods=methods,
         conditions=None if a.conditions is None else tuple(a.conditions),
     )
+    wearers = (
+        a.population
+        if a.population is not None
+        else (BENCH_QUICK_WEARERS if a.quick else BENCH_WEARERS)
+    )
+    if wearers < 0:
+        raise InputError(f"--population must be 0 or more wearers, got {wearers}")
     bar: list[Progress] = []
 
     def progress(done: int, total: int) -> None:
@@ -269,17 +276,10 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     report = run_bench(cfg, progress=None if a.json else progress)
-    wearers = (
-        a.population
-        if a.population is not None
-        else (BENCH_QUICK_WEARERS if a.quick else BENCH_WEARERS)
-    )
-    if wearers < 0:
-        raise InputError(f"--population must be 0 or more wearers, got {wearers}")
     if wearers > 0:
         from imageglove.bench_population import PopulationConfig, run_population
 
-        pop_bar = [] if a.json else [Progress(1, "population (render + track)")]
+        pop_bar: list[Progress] = [] if a.json else [Progress(1, "population (render + track)")]
 
         def pop_progress(done: int, total: int) -> None:
             pop_bar[0].total = total
