@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -169,8 +170,7 @@ def test_a_reused_tracker_starts_like_a_fresh_one(method: Method) -> None:
     reused = track_sequence(seq, CAMERA, GLOVE, method, tracker=tracker)
     fresh = track_sequence(seq, CAMERA, GLOVE, method)
     for a, b in zip(reused, fresh, strict=True):
-        a.pop("timings_ms"), b.pop("timings_ms")
-        assert a == b
+        assert dataclasses.replace(a, timings_ms={}) == dataclasses.replace(b, timings_ms={})
 
 
 def test_image_motion_of_the_sweep() -> None:

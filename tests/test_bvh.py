@@ -18,12 +18,8 @@ from imageglove.errors import InputError
 from imageglove.glove import default_glove, save_glove
 from imageglove.hand import DIGITS, HandModel
 from imageglove.io.bvh import BVH_BASES, BVH_JOINTS, bvh_text, euler_zyx_deg, write_bvh
-from imageglove.io.posestream import (
-    PoseStreamWriter,
-    pose_record,
-    read_pose_stream,
-    stream_from_records,
-)
+from imageglove.io.posestream import PoseStreamWriter, read_poses
+from pose_factory import as_stream, make_pose
 
 # --------------------------------------------------------------------------- helpers
 
@@ -78,29 +74,20 @@ def _T(rng: np.random.Generator) -> np.ndarray:
     return T
 
 
-def _records(
-    glove, angles: list[np.ndarray], Ts: list[np.ndarray | None], dt: float = 1 / 30
-) -> list[dict]:
-    recs = []
-    for i, (a, T) in enumerate(zip(angles, Ts, strict=True)):
-        if T is None:
-            tips = np.full((5, 3), np.nan)
-        else:
-            tips = glove.hand.tips_palm(a) @ T[:3, :3].T + T[:3, 3]
-        recs.append(
-            pose_record(
-                frame_index=i,
-                timestamp_s=i * dt,
-                palm_status="measured" if T is not None else "lost",
-                T_camera_palm=T,
-                digit_statuses=["seen"] * 5,
-                confidences=[1.0] * 5,
-                tips_px=np.zeros((5, 2)),
-                tips_camera=tips,
-                angles_rad=a,
-            )
+def _records(glove, angles: list[np.ndarray], Ts: list[np.ndarray | None], dt: float = 1 / 30):
+    """Poses whose joints are the glove's hand model's at the angles."""
+    return [
+        make_pose(
+            frame_index=i,
+            timestamp_s=i * dt,
+            palm_status="measured" if T is not None else "lost",
+            T_camera_palm=T,
+            tips_px=np.zeros((5, 2)),
+            angles_rad=a,
+            hand=glove.hand,
         )
-    return recs
+        for i, (a, T) in enumerate(zip(angles, Ts, strict=True))
+    ]
 
 
 def _parse(text: str) -> Bvh:
@@ -134,7 +121,7 @@ def test_hierarchy_names_channels_and_motion_header() -> None:
         [_T(rng) for _ in range(4)],
         dt=0.04,
     )
-    mocap = _parse(bvh_text(stream_from_records(recs), glove))
+    mocap = _parse(bvh_text(recs, glove))
     names = mocap.get_joints_names()
     expected = ["Palm"]
     for d in DIGITS:
@@ -178,8 +165,8 @@ def test_named_channels_give_back_the_anatomical_angles(handedness: str) -> None
     rng = np.random.default_rng(2)
     angles = [_random_pose(rng, glove.hand) for _ in range(6)]
     recs = _records(glove, angles, [_T(rng) for _ in angles])
-    stream = stream_from_records(recs)
-    mocap = _parse(bvh_text(stream, glove))
+    stream = as_stream(recs)
+    mocap = _parse(bvh_text(recs, glove))
     for i in range(len(stream)):
         deg = np.degrees(stream.angles_rad[i])
         for k, d in enumerate(DIGITS):
@@ -189,9 +176,9 @@ def test_named_channels_give_back_the_anatomical_angles(handedness: str) -> None
             for j, chain in ((second, 2), (third, 3)):
                 vals = mocap.frame_joint_channels(i, j, ["Zrotation", "Yrotation", "Xrotation"])
                 np.testing.assert_allclose(vals, [0.0, deg[k, chain], 0.0], atol=0.01)
-    # the stream's exact degrees (three decimals) come back exactly
+    # the pose's degrees come back to the file's six decimals
     assert mocap.frame_joint_channel(0, "Index_PIP", "Yrotation") == pytest.approx(
-        recs[0]["digits"]["index"]["joints_deg"]["pip"], abs=1e-9
+        np.degrees(recs[0].digit("index").angles_rad[2]), abs=5e-7
     )
 
 
@@ -227,8 +214,9 @@ def test_bvh_forward_kinematics_reproduces_ours(handedness: str) -> None:
     lim = glove.hand.limits_rad()
     angles += [lim[..., 0], lim[..., 1]]
     Ts = [_T(rng) for _ in angles]
-    stream = stream_from_records(_records(glove, angles, Ts))
-    _check_fk(_parse(bvh_text(stream, glove)), stream, glove, stream.T_camera_palm)
+    poses = _records(glove, angles, Ts)
+    stream = as_stream(poses)
+    _check_fk(_parse(bvh_text(poses, glove)), stream, glove, stream.T_camera_palm)
 
 
 @pytest.mark.parametrize("handedness", ["right", "left"])
@@ -238,8 +226,9 @@ def test_fk_with_arbitrary_base_frames_and_gimbal_lock(handedness: str) -> None:
     angles = [_random_pose(rng, glove.hand) for _ in range(4)]
     Ts = [_T(rng) for _ in angles]
     Ts[1][:3, :3] = Rotation.from_euler("ZYX", [-40.0, -90.0, 0.0], degrees=True).as_matrix()
-    stream = stream_from_records(_records(glove, angles, Ts))
-    _check_fk(_parse(bvh_text(stream, glove)), stream, glove, stream.T_camera_palm)
+    poses = _records(glove, angles, Ts)
+    stream = as_stream(poses)
+    _check_fk(_parse(bvh_text(poses, glove)), stream, glove, stream.T_camera_palm)
 
 
 def test_fk_of_a_rendered_sequence() -> None:
@@ -248,8 +237,9 @@ def test_fk_of_a_rendered_sequence() -> None:
 
     glove = default_glove()
     seq = render_sequence("scissors", default_camera(), glove, frames=6, seed=0)
-    stream = stream_from_records(seq.truth)
-    mocap = _parse(bvh_text(stream, glove))
+    poses = [t.pose for t in seq.truth]
+    stream = as_stream(poses)
+    mocap = _parse(bvh_text(poses, glove))
     assert mocap.nframes == 6
     _check_fk(mocap, stream, glove, stream.T_camera_palm)
 
@@ -273,8 +263,9 @@ def test_lost_palm_holds_the_last_pose() -> None:
     angles = [_random_pose(rng, glove.hand) for _ in range(6)]
     T1, T4 = _T(rng), _T(rng)
     Ts: list[np.ndarray | None] = [None, T1, None, None, T4, None]
-    stream = stream_from_records(_records(glove, angles, Ts))
-    mocap = _parse(bvh_text(stream, glove))
+    poses = _records(glove, angles, Ts)
+    stream = as_stream(poses)
+    mocap = _parse(bvh_text(poses, glove))
     held = [T1, T1, T1, T1, T4, T4]  # before the first pose: the first pose
     _check_fk(mocap, stream, glove, held)
 
@@ -283,14 +274,15 @@ def test_no_palm_pose_at_all_puts_the_palm_at_the_origin() -> None:
     glove = default_glove()
     rng = np.random.default_rng(6)
     angles = [_random_pose(rng, glove.hand) for _ in range(3)]
-    stream = stream_from_records(_records(glove, angles, [None, None, None]))
-    _check_fk(_parse(bvh_text(stream, glove)), stream, glove, [np.eye(4)] * 3)
+    poses = _records(glove, angles, [None, None, None])
+    stream = as_stream(poses)
+    _check_fk(_parse(bvh_text(poses, glove)), stream, glove, [np.eye(4)] * 3)
 
 
 def test_frame_time_from_fps_and_errors() -> None:
     glove = default_glove()
     rng = np.random.default_rng(7)
-    one = stream_from_records(_records(glove, [_random_pose(rng, glove.hand)], [_T(rng)]))
+    one = _records(glove, [_random_pose(rng, glove.hand)], [_T(rng)])
     with pytest.raises(InputError, match="--fps"):
         bvh_text(one, glove)
     assert _parse(bvh_text(one, glove, fps=25.0)).frame_time == pytest.approx(0.04)
@@ -303,10 +295,8 @@ def test_frame_time_from_fps_and_errors() -> None:
         [_T(rng) for _ in range(5)],
         dt=0.02,
     )
-    recs[4]["timestamp_s"] = 1.0
-    assert _parse(bvh_text(stream_from_records(recs), glove)).frame_time == pytest.approx(
-        0.02, abs=1e-6
-    )
+    recs[4] = dataclasses.replace(recs[4], timestamp_s=1.0)
+    assert _parse(bvh_text(recs, glove)).frame_time == pytest.approx(0.02, abs=1e-6)
 
 
 # --------------------------------------------------------------------------- the CLI
@@ -351,9 +341,9 @@ def test_export_bvh_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert "4 frames" in capsys.readouterr().out
     mocap = _parse(out.read_text())
     assert mocap.frame_joint_channel(3, "Thumb_CM", "Zrotation") == pytest.approx(
-        recs[3]["digits"]["thumb"]["joints_deg"]["cm_radial"], abs=1e-9
+        np.degrees(recs[3].digit("thumb").angles_rad[0]), abs=5e-7
     )
-    stream = read_pose_stream(poses)
+    stream = as_stream(list(read_poses(poses)))
     _check_fk(mocap, stream, default_glove("left"), stream.T_camera_palm)
 
 
@@ -380,8 +370,6 @@ def test_export_bvh_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str
 def test_write_bvh_unwritable(tmp_path: Path) -> None:
     glove = default_glove()
     rng = np.random.default_rng(9)
-    stream = stream_from_records(
-        _records(glove, [_random_pose(rng, glove.hand)] * 2, [_T(rng)] * 2)
-    )
+    poses = _records(glove, [_random_pose(rng, glove.hand)] * 2, [_T(rng)] * 2)
     with pytest.raises(InputError, match="cannot write"):
-        write_bvh(stream, glove, tmp_path)  # a folder
+        write_bvh(poses, glove, tmp_path)  # a folder

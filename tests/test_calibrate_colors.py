@@ -38,9 +38,9 @@ from imageglove.glove import (
     load_glove,
     save_glove,
 )
-from imageglove.io.posestream import stream_from_records
 from imageglove.pipeline import Method
 from imageglove.synth.render import PAPER_RGB, SceneOptions, white_balance_gains
+from pose_factory import as_stream
 
 WARM = SceneOptions(color_temperature_k=3000.0)
 NEUTRAL = SceneOptions()
@@ -63,7 +63,7 @@ def warm_calibration_frames() -> RenderedSequence:
 
 def _track(seq: RenderedSequence, glove: GloveProfile) -> dict[str, float]:
     est = track_sequence(seq, default_camera(), glove, Method.FULL)
-    return score(stream_from_records(est), stream_from_records(list(seq.truth)))
+    return score(as_stream(est), as_stream(list(seq.truth)))
 
 
 def _random_model(rng: np.random.Generator, space: str = "hs") -> ColorModel:
@@ -215,7 +215,7 @@ def test_colors_validation_names_the_file_and_key(edit, key: str, rng: np.random
 def test_paper_gains_undo_the_rendered_cast(warm_calibration_frames: RenderedSequence) -> None:
     camera, glove = default_camera(), default_glove()
     img = warm_calibration_frames.images[0]
-    T = np.array(warm_calibration_frames.truth[0]["palm"]["T_camera_palm"])
+    T = warm_calibration_frames.truth[0].pose.T_camera_palm
     gains = paper_gains(img[..., ::-1], T, glove, camera)
     assert gains is not None
     cast = white_balance_gains(3000.0, 5500.0)

@@ -27,10 +27,10 @@ from imageglove.errors import InputError
 from imageglove.evaluation import score
 from imageglove.glove import GloveProfile, default_glove, load_glove, save_glove
 from imageglove.hand import DIGITS, HandModel
-from imageglove.io.posestream import stream_from_records
 from imageglove.io.sources import Frame
 from imageglove.pipeline import Method, Tracker
 from imageglove.synth.motions import MotionName, make_motion
+from pose_factory import as_stream
 
 CAMERA = default_camera()
 START = default_glove("right", 185.0)
@@ -90,7 +90,7 @@ def calibrations() -> dict[str, tuple[HandCalibration, HandObservations]]:
 def _fist_error(truth: GloveProfile, tracked_with: GloveProfile) -> tuple[float, float]:
     seq = render_sequence("fist", CAMERA, truth, frames=FIST_FRAMES, seed=3)
     est = track_sequence(seq, CAMERA, tracked_with, Method.FULL)
-    s = score(stream_from_records(est), stream_from_records(list(seq.truth)))
+    s = score(as_stream(est), as_stream(list(seq.truth)))
     return s["fingertip_error_mm_median"], s["fingertip_error_mm_p95"]
 
 

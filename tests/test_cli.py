@@ -12,7 +12,8 @@ import cv2
 import pytest
 
 from imageglove.cli import main
-from imageglove.io.posestream import read_pose_stream
+from imageglove.io.posestream import read_truth
+from pose_factory import read_stream
 
 
 def run(args: list[str], capsys) -> tuple[int, str, str]:
@@ -32,8 +33,8 @@ def test_render_writes_everything_it_promises(rendered: Path) -> None:
     assert len(list((rendered / "frames").glob("*.png"))) == 8
     for name in ("camera.yaml", "glove.toml", "truth.jsonl", "video.mp4"):
         assert (rendered / name).is_file(), name
-    truth = read_pose_stream(rendered / "truth.jsonl")
-    assert len(truth) == 8 and "marker_visible_fraction" in truth.truth[0]
+    truth = list(read_truth(rendered / "truth.jsonl"))
+    assert len(truth) == 8 and 0.0 <= truth[0].marker_visible_fraction <= 1.0
 
 
 def test_render_track_score_round_trip(rendered: Path, tmp_path: Path, capsys) -> None:
@@ -69,7 +70,7 @@ def test_track_reads_a_video_file(rendered: Path, tmp_path: Path, capsys) -> Non
     code, out, _ = run(
         ["track", str(rendered / "video.mp4"), "--out", str(tmp_path / "p.jsonl")], capsys
     )
-    assert code == 0 and len(read_pose_stream(tmp_path / "p.jsonl")) == 8
+    assert code == 0 and len(read_stream(tmp_path / "p.jsonl")) == 8
 
 
 def test_glove_init_and_check(tmp_path: Path, capsys) -> None:
@@ -144,7 +145,7 @@ def test_corrupt_image_keeps_the_frames_before_it(rendered: Path, tmp_path: Path
         capsys,
     )
     _one_line_error(code, err, "000005.png", "corrupt")
-    assert len(read_pose_stream(poses)) == 5  # frames 0-4 were written and stay valid
+    assert len(read_stream(poses)) == 5  # frames 0-4 were written and stay valid
 
 
 def test_frame_of_the_wrong_size(rendered: Path, tmp_path: Path, capsys) -> None:
@@ -156,7 +157,7 @@ def test_frame_of_the_wrong_size(rendered: Path, tmp_path: Path, capsys) -> None
     poses = tmp_path / "p.jsonl"
     code, _, err = run(["track", str(frames), "--out", str(poses)], capsys)
     _one_line_error(code, err, "frame 1", "does not match the camera")
-    assert len(read_pose_stream(poses)) == 1
+    assert len(read_stream(poses)) == 1
 
 
 @pytest.mark.parametrize(

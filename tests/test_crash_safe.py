@@ -18,7 +18,8 @@ import pytest
 from imageglove.cli import main
 from imageglove.errors import InputError
 from imageglove.glove import default_glove
-from imageglove.io.posestream import PoseStreamWriter, pose_record, read_pose_stream
+from imageglove.io.posestream import PoseStreamWriter
+from pose_factory import make_pose, read_stream
 
 # --------------------------------------------------------------------------- the reader
 
@@ -32,7 +33,7 @@ def _write_stream(path: Path, n: int) -> bytes:
             T = np.eye(4)
             T[2, 3] = 400.0 + i
             w.write(
-                pose_record(
+                make_pose(
                     frame_index=i,
                     timestamp_s=i / 30,
                     palm_status="measured",
@@ -54,12 +55,12 @@ def test_reader_skips_a_torn_last_line(tmp_path: Path) -> None:
     last = starts[-2]  # where the fourth line begins
     for cut in (last + 1, last + 7, (last + len(raw)) // 2, len(raw) - 3, len(raw) - 2):
         path.write_bytes(raw[:cut])
-        s = read_pose_stream(path)
+        s = read_stream(path)
         assert s.frames.tolist() == [0, 1, 2], cut
     path.write_bytes(raw)  # the whole file, and the whole file without its last newline
-    assert len(read_pose_stream(path)) == 4
+    assert len(read_stream(path)) == 4
     path.write_bytes(raw[:-1])
-    assert len(read_pose_stream(path)) == 4
+    assert len(read_stream(path)) == 4
 
 
 def test_reader_rejects_a_torn_line_in_the_middle(tmp_path: Path) -> None:
@@ -68,11 +69,11 @@ def test_reader_rejects_a_torn_line_in_the_middle(tmp_path: Path) -> None:
     lines = raw.split(b"\n")
     path.write_bytes(b"\n".join([lines[0], lines[1][:50], lines[2], lines[3]]) + b"\n")
     with pytest.raises(InputError, match=":2: not valid JSON"):
-        read_pose_stream(path)
+        read_stream(path)
     # nor a torn last line that was then ended by a newline (not how the writer fails)
     path.write_bytes(b"\n".join([lines[0], lines[1][:50]]) + b"\n")
     with pytest.raises(InputError, match=":2: not valid JSON"):
-        read_pose_stream(path)
+        read_stream(path)
 
 
 def test_reader_with_only_a_torn_first_line(tmp_path: Path) -> None:
@@ -80,7 +81,7 @@ def test_reader_with_only_a_torn_first_line(tmp_path: Path) -> None:
     raw = _write_stream(path, 1)
     path.write_bytes(raw[:100])
     with pytest.raises(InputError, match="holds no frames"):
-        read_pose_stream(path)
+        read_stream(path)
 
 
 # --------------------------------------------------------------------------- track, killed
@@ -143,7 +144,7 @@ def _check_valid_stream(out: Path) -> int:
     if tail:  # at most one torn line, at the end, and it really is torn
         with pytest.raises(json.JSONDecodeError):
             json.loads(tail)
-    stream = read_pose_stream(out)
+    stream = read_stream(out)
     assert stream.frames.tolist() == list(range(len(whole)))
     assert len(stream) > 0
     return len(stream)

@@ -5,7 +5,12 @@ import numpy as np
 import pytest
 
 from imageglove.evaluation import format_table, rotation_error_deg, score
-from imageglove.io.posestream import pose_record, stream_from_records
+from pose_factory import as_stream, make_pose, make_truth
+
+
+def _frame(*, truth=None, **kw):
+    """A tracked pose, or with ``truth`` (the visible fractions) a ground-truth frame."""
+    return make_pose(**kw) if truth is None else make_truth(**truth, **kw)
 
 
 @pytest.mark.parametrize("angle_deg", [1e-3, 0.05, 1.0, 45.0, 179.0])
@@ -29,8 +34,8 @@ def _rec(
     statuses=("fixed",) + ("seen",) * 4,
     truth=None,
     palm="measured",
-) -> dict:
-    return pose_record(
+) -> object:
+    return _frame(
         frame_index=i,
         timestamp_s=i / 30,
         palm_status=palm,
@@ -72,7 +77,7 @@ def test_score_measures_known_offsets() -> None:
     est_ang[1:, 2] = np.radians(6.0)  # PIP 6 degrees off
     est = [_rec(i, T_est, est_tips, est_ang) for i in range(3)]
     est.append(_rec(3, None, np.full((5, 3), np.nan), ang, palm="lost", statuses=("lost",) * 5))
-    s = score(stream_from_records(est), stream_from_records(truth))
+    s = score(as_stream(est), as_stream(truth))
     assert s["frames"] == 4
     assert s["fingertip_error_mm_median"] == pytest.approx(2.0)
     assert s["palm_translation_error_mm_median"] == pytest.approx(5.0)
@@ -100,13 +105,13 @@ def _stream(
     truth=None,
     palm="measured",
     t0: float = 0.0,
-) -> list[dict]:
+) -> list:
     """Records for tips (N, 5, 3): frame numbers from ``start``, timestamps from ``t0``."""
     if T is None:
         T = np.eye(4)
         T[:3, 3] = [0, 0, 450]
     return [
-        pose_record(
+        _frame(
             frame_index=start + i,
             timestamp_s=t0 + i / 30,
             palm_status=palm,
@@ -134,8 +139,8 @@ def _circle(k: np.ndarray, *, radius: float = 60.0, step_rad: float = 0.278) -> 
 
 def _score(est_tips, true_tips, **kw) -> dict:
     return score(
-        stream_from_records(_stream(est_tips, **kw)),
-        stream_from_records(_stream(true_tips, truth=SEEN)),
+        as_stream(_stream(est_tips, **kw)),
+        as_stream(_stream(true_tips, truth=SEEN)),
     )
 
 
@@ -159,12 +164,10 @@ def test_jitter_ignores_frames_not_tracked_and_moving_hands() -> None:
     truth = np.tile(_circle(np.zeros(1)), (40, 1, 1))
     est = truth.copy()
     est[::2, :, 1] += 0.3  # a 0.15 mm std square wave
-    recs = _stream(est)
-    for r in recs[:10]:  # a 5 mm jump while the digits are reported lost
-        for name in NAMES[1:]:
-            r["digits"][name]["status"] = "lost"
-            r["digits"][name]["tip_camera_mm"][0] += 5.0
-    s = score(stream_from_records(recs), stream_from_records(_stream(truth, truth=SEEN)))
+    est[:10, 1:, 0] += 5.0  # a 5 mm jump while the digits are reported lost
+    lost = ("fixed",) + ("lost",) * 4
+    recs = _stream(est[:10], statuses=lost) + _stream(est[10:], start=10, t0=10 / 30)
+    s = score(as_stream(recs), as_stream(_stream(truth, truth=SEEN)))
     assert s["jitter_mm_std"] == pytest.approx(0.15, rel=1e-3)
     moving = _circle(np.arange(40))
     assert np.isnan(_score(moving, moving)["jitter_mm_std"])
@@ -181,10 +184,13 @@ def test_lag_of_a_delayed_copy_is_the_delay(delay: float) -> None:
 def test_lag_survives_noise_gaps_and_offsets(rng: np.random.Generator) -> None:
     k = np.arange(90)
     est = _circle(k - 1.7) + rng.normal(0.0, 0.5, (90, 5, 3)) + [1.0, -2.0, 3.0]
-    recs = _stream(est)
-    for r in recs[20:30]:
-        r["digits"]["middle"]["status"] = "lost"
-    s = score(stream_from_records(recs), stream_from_records(_stream(_circle(k), truth=SEEN)))
+    middle_lost = ("fixed", "seen", "lost", "seen", "seen")
+    recs = (
+        _stream(est[:20])
+        + _stream(est[20:30], start=20, t0=20 / 30, statuses=middle_lost)
+        + _stream(est[30:], start=30, t0=30 / 30)
+    )
+    s = score(as_stream(recs), as_stream(_stream(_circle(k), truth=SEEN)))
     assert s["lag_frames"] == pytest.approx(1.7, abs=0.1)
 
 
@@ -199,7 +205,7 @@ def test_sequences_of_a_pooled_stream_are_scored_apart() -> None:
     est = _stream(still + [[0.1, 0, 0]] * (-1) ** np.arange(30)[:, None, None]) + _stream(
         moved, start=30
     )
-    s = score(stream_from_records(est), stream_from_records(truth))
+    s = score(as_stream(est), as_stream(truth))
     assert s["jitter_mm_std"] == pytest.approx(0.05, rel=1e-3)  # (0.1 + 0) / 2
     assert [
         (g.start, g.stop) for g in segments(np.arange(60), np.r_[np.arange(30), np.arange(30)] / 30)
@@ -233,8 +239,7 @@ def test_palm_availability_where_the_marker_is_partly_covered() -> None:
         est += _stream(
             tips[i : i + 1], T=None if i == 3 else true_T @ offsets[i], start=i, palm=palm
         )
-    est[3]["palm"]["T_camera_palm"] = None
-    s = score(stream_from_records(est), stream_from_records(truth))
+    s = score(as_stream(est), as_stream(truth))
     assert s["partly_covered_frames"] == 4
     assert s["palm_available_fraction_partly_covered"] == pytest.approx(0.25)
     assert s["palm_translation_error_mm_partly_covered_median"] == pytest.approx(

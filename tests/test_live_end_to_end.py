@@ -20,7 +20,8 @@ import pytest
 from imageglove.camera import default_camera
 from imageglove.cli import main
 from imageglove.glove import default_glove
-from imageglove.io.posestream import iter_records, read_pose_stream
+from imageglove.io.posestream import read_poses
+from pose_factory import read_stream
 
 pythonosc = pytest.importorskip("pythonosc")
 websocket = pytest.importorskip("websocket")
@@ -230,18 +231,19 @@ def test_every_stream_delivers_what_the_pose_file_holds(
         osc.close()
         vmc.close()
     assert code == 0, err
-    stream = read_pose_stream(poses)
-    records = {rec["frame"]: rec for _, rec in iter_records(poses)}
+    stream = read_stream(poses)
+    records = {rec["frame"]: rec for rec in map(json.loads, poses.read_text().splitlines())}
+    poses_by_frame = {p.frame_index: p for p in read_poses(poses)}
     assert len(stream) >= FRAMES // 2 and stream.frames[-1] == FRAMES - 1
     assert f"osc 127.0.0.1:{osc.port}: {len(stream)} sent, 0 dropped" in out
 
     # OSC: one /imageglove/frame per tracked frame, the index finger's values as written
     assert osc.frames == list(stream.frames)
     for frame, args in zip(osc.frames, osc.index, strict=True):
-        rec = records[frame]["digits"]["index"]
-        assert args[0] == rec["status"]
-        pip = rec["joints_deg"]["pip"]
-        assert args[7] == pytest.approx(pip, abs=1e-3)
+        index = poses_by_frame[frame].digit("index")
+        assert args[0] == index.status.value
+        pip_deg = np.degrees(index.angles_rad[2])
+        assert args[7] == pytest.approx(pip_deg, abs=1e-3)  # float32
 
     # VMC: a bundle per frame of the 15 finger bones, ending /VMC/Ext/OK
     assert len(vmc.bundles) == len(stream)

@@ -493,8 +493,8 @@ def rendered(
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
     """Frames (BGR), truth T_camera_palm (N, 4, 4) and marker_visible_fraction (N,)."""
     seq = render_sequence(motion, default_camera(), default_glove(), frames=frames, seed=seed)
-    T = np.array([r["palm"]["T_camera_palm"] for r in seq.truth], dtype=np.float64)
-    visible = np.array([r["truth"]["marker_visible_fraction"] for r in seq.truth])
+    T = np.array([t.pose.T_camera_palm for t in seq.truth], dtype=np.float64)
+    visible = np.array([t.marker_visible_fraction for t in seq.truth])
     return seq.images, T, visible
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import logging
 import math
@@ -26,7 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from imageglove.errors import InputError
 from imageglove.hand import DIGITS, JOINT_NAMES
-from imageglove.io.posestream import pose_record
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput
 from imageglove.streams.osc import (
     OscSink,
@@ -39,6 +40,7 @@ from imageglove.streams.osc import (
     parse_host_port,
     quat_xyzw,
 )
+from pose_factory import make_pose
 
 TIMEOUT_S = 5.0
 
@@ -137,13 +139,13 @@ def make_record(
     frame: int = 7,
     palm_status: str = "measured",
     statuses: tuple[str, ...] = ("seen",) * 5,
-) -> dict:
+) -> HandPose:
     T = np.eye(4)
     T[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
     T[:3, 3] = [12.5, -30.25, 450.0]
     lost_palm = palm_status == "lost"
     tips = rng.uniform(-80, 80, size=(5, 3)) + [0, 0, 450]
-    return pose_record(
+    return make_pose(
         frame_index=frame,
         timestamp_s=frame / 30.0,
         palm_status=palm_status,
@@ -309,27 +311,28 @@ def test_unresolvable_host_is_one_input_error(monkeypatch: pytest.MonkeyPatch) -
 # --------------------------------------------------------------------------- the sink
 
 
-def expected_messages(record: dict) -> dict[str, tuple]:
+def expected_messages(pose: HandPose) -> dict[str, tuple]:
     """What the address space of docs/streams.md says each message carries."""
-    out: dict[str, tuple] = {"/imageglove/frame": (record["frame"], record["timestamp_s"])}
-    T = record["palm"]["T_camera_palm"]
+    out: dict[str, tuple] = {"/imageglove/frame": (pose.frame_index, pose.timestamp_s)}
+    T = pose.T_camera_palm
     if T is None:
         pos, quat = [0.0] * 3, [0.0, 0.0, 0.0, 1.0]
     else:
-        T = np.array(T)
         pos = list(T[:3, 3])
         quat = Rotation.from_matrix(T[:3, :3]).as_quat()
         quat = list(quat if quat[3] >= 0 else -quat)
-    out["/imageglove/palm"] = (record["palm"]["status"], *pos, *quat)
+    out["/imageglove/palm"] = (pose.palm.status.value, *pos, *quat)
     angles = []
     for name in DIGITS:
-        d = record["digits"][name]
-        a = [d["joints_deg"][j] for j in JOINT_NAMES[name]]
+        d = pose.digit(name)
+        assert len(JOINT_NAMES[name]) == 4
+        a = [math.degrees(v) for v in d.angles_rad]
         angles += a
+        tip = d.tip_camera
         out[f"/imageglove/{name}"] = (
-            d["status"],
-            d["confidence"],
-            *(d["tip_camera_mm"] or [0.0] * 3),
+            d.status.value,
+            d.confidence,
+            *(tip if np.all(np.isfinite(tip)) else [0.0] * 3),
             *a,
         )
     out["/imageglove/angles"] = tuple(angles)
@@ -360,7 +363,7 @@ def test_one_bundle_per_frame_with_every_address_and_type_tag(
     sink = OscSink("127.0.0.1", raw.port)
     try:
         for r in records:
-            sink.send(LiveOutput(record=r))
+            sink.send(LiveOutput(pose=r))
     finally:
         sink.close()
     datagrams = raw.take(2)
@@ -394,7 +397,7 @@ def test_values_round_trip_through_python_osc_server(rng: np.random.Generator) -
         sink = OscSink("127.0.0.1", port)
         try:
             for r in records:
-                sink.send(LiveOutput(record=r, arrival_s=time.perf_counter()))
+                sink.send(LiveOutput(pose=r, arrival_s=time.perf_counter()))
             got = collector.wait_for(8 * len(records))
         finally:
             sink.close()
@@ -414,11 +417,14 @@ def test_values_round_trip_through_python_osc_server(rng: np.random.Generator) -
 
 
 def test_non_finite_values_are_sent_as_zero(raw: RawReceiver, rng: np.random.Generator) -> None:
-    rec = make_record(rng)
-    rec["digits"]["ring"]["joints_deg"]["pip"] = math.nan
-    rec["digits"]["ring"]["confidence"] = math.inf
+    pose = make_record(rng)
+    ring = pose.digit("ring")
+    angles = ring.angles_rad.copy()
+    angles[2] = math.nan
+    ring = dataclasses.replace(ring, angles_rad=angles, confidence=math.inf)
+    rec = dataclasses.replace(pose, digits=(*pose.digits[:3], ring, pose.digits[4]))
     sink = OscSink("127.0.0.1", raw.port)
-    sink.send(LiveOutput(record=rec))
+    sink.send(LiveOutput(pose=rec))
     sink.close()
     msgs = {m.address: m.params for m in OscBundle(raw.take(1)[0])}
     ring = msgs["/imageglove/ring"]
@@ -432,7 +438,7 @@ def test_oversized_bundle_is_split_with_one_warning(
     sink = OscSink("127.0.0.1", raw.port, max_datagram_bytes=300)
     with caplog.at_level(logging.WARNING, logger="imageglove.streams.osc"):
         for i in range(2):
-            sink.send(LiveOutput(record=make_record(rng, frame=i)))
+            sink.send(LiveOutput(pose=make_record(rng, frame=i)))
     sink.close()
     warnings = [r for r in caplog.records if "exceeds 300 bytes" in r.getMessage()]
     assert len(warnings) == 1
@@ -453,7 +459,7 @@ def test_oversized_bundle_is_split_with_one_warning(
 
 
 def test_absent_receiver_never_blocks_or_raises(rng: np.random.Generator) -> None:
-    out = LiveOutput(record=make_record(rng), arrival_s=time.perf_counter())
+    out = LiveOutput(pose=make_record(rng), arrival_s=time.perf_counter())
     sink = OscSink("127.0.0.1", closed_port())
     try:
         for _ in range(10_000):
@@ -468,7 +474,7 @@ def test_receiver_that_never_reads_never_blocks_or_raises(rng: np.random.Generat
     receiver = RawReceiver(rcvbuf=1024)  # a few datagrams fill it; it is never read
     sink = OscSink("127.0.0.1", receiver.port)
     try:
-        out = LiveOutput(record=make_record(rng))
+        out = LiveOutput(pose=make_record(rng))
         for _ in range(10_000):
             sink.send(out)
         assert sink.stats.sent + sink.stats.dropped == 10_000
@@ -492,7 +498,7 @@ def test_full_socket_buffer_is_a_counted_drop(raw: RawReceiver, rng: np.random.G
     sink._udp.close()
     sink._udp._sock = FullBuffer()  # type: ignore[assignment]
     for _ in range(100):
-        sink.send(LiveOutput(record=make_record(rng), arrival_s=time.perf_counter()))
+        sink.send(LiveOutput(pose=make_record(rng), arrival_s=time.perf_counter()))
     sink.close()
     assert (sink.stats.sent, sink.stats.dropped, sink.stats.latency_ms) == (0, 100, [])
 
@@ -510,6 +516,6 @@ def test_sender_socket_is_non_blocking_and_close_is_idempotent(raw: RawReceiver)
 def test_send_after_close_counts_a_drop(raw: RawReceiver, rng: np.random.Generator) -> None:
     sink = OscSink("127.0.0.1", raw.port)
     sink.close()
-    sink.send(LiveOutput(record=make_record(rng)))
+    sink.send(LiveOutput(pose=make_record(rng)))
     sink.close()
     assert (sink.stats.sent, sink.stats.dropped) == (0, 1)

@@ -10,10 +10,10 @@ from imageglove.camera import default_camera
 from imageglove.errors import InputError
 from imageglove.evaluation import score
 from imageglove.glove import default_glove
-from imageglove.io.posestream import stream_from_records
 from imageglove.pipeline import DigitStatus, Method, PalmStatus, Tracker, TrackerOptions
 from imageglove.synth.motions import MotionName, make_motion
 from imageglove.synth.render import GloveRenderer
+from pose_factory import as_stream
 
 CAMERA = default_camera()
 GLOVE = default_glove()
@@ -25,7 +25,7 @@ def thesis_runs() -> dict[str, dict]:
     for i, name in enumerate(("fist", "scissors", "open", "free")):
         seq = render_sequence(name, CAMERA, GLOVE, frames=36, seed=100 + i)
         est = track_sequence(seq, CAMERA, GLOVE, Method.THESIS)
-        out[name] = score(stream_from_records(est), stream_from_records(list(seq.truth)))
+        out[name] = score(as_stream(est), as_stream(list(seq.truth)))
     return out
 
 
@@ -79,7 +79,7 @@ def test_a_hidden_cap_is_reported_lost_by_the_thesis_method() -> None:
     tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method=Method.THESIS))
     tracker.process(seq.images[0], 0.0)
     # paint over the index cap with the glove's grey: the cap is no longer visible
-    u, v = np.round(seq.truth[1]["digits"]["index"]["tip_px"]).astype(int)
+    u, v = np.round(seq.truth[1].pose.digit("index").tip_px).astype(int)
     frame[v - 25 : v + 25, u - 25 : u + 25] = 170
     pose = tracker.process(frame, 1 / 30)
     assert pose.digit("index").status is DigitStatus.LOST
@@ -109,10 +109,10 @@ def both_methods() -> dict[str, dict[str, dict]]:
     out: dict[str, dict[str, dict]] = {"thesis": {}, "full": {}}
     for i, name in enumerate(("fist", "scissors", "open", "free")):
         seq = render_sequence(name, CAMERA, GLOVE, frames=45, seed=200 + i)
-        truth = stream_from_records(list(seq.truth))
+        truth = as_stream(list(seq.truth))
         for m in (Method.THESIS, Method.FULL):
             est = track_sequence(seq, CAMERA, GLOVE, m)
-            out[m.value][name] = score(stream_from_records(est), truth)
+            out[m.value][name] = score(as_stream(est), truth)
     return out
 
 
@@ -177,7 +177,7 @@ def test_a_hidden_cap_is_predicted_then_lost_then_reacquired() -> None:
     statuses, confidences = [], []
     for k, (img, ts) in enumerate(zip(seq.images, seq.timestamps_s, strict=True)):
         hidden = 5 <= k < 20  # half a second without the index cap
-        frame = _painted(img, seq.truth[k]["digits"]["index"]["tip_px"]) if hidden else img
+        frame = _painted(img, seq.truth[k].pose.digit("index").tip_px) if hidden else img
         d = tracker.process(frame, float(ts)).digit("index")
         statuses.append(d.status)
         confidences.append(d.confidence)
@@ -200,13 +200,13 @@ def test_palm_is_predicted_over_a_short_gap_then_lost() -> None:
     for k, (img, ts) in enumerate(zip(seq.images, seq.timestamps_s, strict=True)):
         frame = img
         if k >= 10:  # the marker covered from frame 10 on
-            T = np.array(seq.truth[k]["palm"]["T_camera_palm"])
+            T = seq.truth[k].pose.T_camera_palm
             c = CAMERA.project(T[:3, 3])
             frame = _painted(img, c.tolist(), half=45)
         pose = tracker.process(frame, float(ts))
         statuses.append(pose.palm_status)
         if pose.palm_status is PalmStatus.PREDICTED:
-            truth_T = np.array(seq.truth[k]["palm"]["T_camera_palm"])
+            truth_T = seq.truth[k].pose.T_camera_palm
             assert np.linalg.norm(pose.T_camera_palm[:3, 3] - truth_T[:3, 3]) < 10.0
     assert statuses[9] is PalmStatus.MEASURED
     assert statuses[10] is PalmStatus.PREDICTED

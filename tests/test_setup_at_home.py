@@ -23,9 +23,10 @@ from imageglove.camera import CameraModel, load_camera, save_camera
 from imageglove.cli import main
 from imageglove.evaluation import score
 from imageglove.glove import default_glove
-from imageglove.io.posestream import PoseStreamWriter, read_pose_stream
+from imageglove.io.posestream import PoseStreamWriter, read_truth
 from imageglove.synth.board import board_poses, render_board_views
 from imageglove.synth.render import SceneOptions
+from pose_factory import as_stream, read_stream
 
 pytestmark = pytest.mark.slow
 
@@ -68,8 +69,8 @@ def home(tmp_path_factory) -> dict[str, Path]:
     calib = render_sequence("calibrate", WEBCAM, hand, frames=186, fps=10.0, seed=2, scene=LAMP)
     fist = render_sequence("fist", WEBCAM, hand, frames=40, seed=3, scene=LAMP)
     with PoseStreamWriter(root / "truth.jsonl") as w:
-        for rec in fist.truth:
-            w.write(rec)
+        for frame in fist.truth:
+            w.write(frame)
     return {
         "root": root,
         "board": _write_frames(root / "board", views),
@@ -173,7 +174,7 @@ def test_the_whole_set_up_beats_the_defaults(home: dict[str, Path], capsys) -> N
             capsys,
         )
         assert code == 0, out
-        results[name] = score(read_pose_stream(poses), read_pose_stream(home["truth"]))
+        results[name] = score(read_stream(poses), as_stream(list(read_truth(home["truth"]))))
     before, after = results["defaults"], results["calibrated"]
     print(
         f"focal {cam.fx:.2f} / {cam.fy:.2f} px (true {WEBCAM.fx:g} / {WEBCAM.fy:g}); "

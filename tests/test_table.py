@@ -14,35 +14,31 @@ from scipy.spatial.transform import Rotation
 from imageglove.cli import export, main
 from imageglove.errors import InputError
 from imageglove.glove import default_glove
-from imageglove.hand import DIGITS, JOINT_NAMES
-from imageglove.io.posestream import (
-    PoseStreamWriter,
-    pose_record,
-    read_pose_stream,
-    stream_from_records,
-)
+from imageglove.hand import JOINT_NAMES
+from imageglove.io.posestream import PoseStreamWriter, read_poses
 from imageglove.io.table import COLUMNS, PoseTableWriter, write_csv
+from imageglove.pose import HandPose
+from pose_factory import make_pose
 
 
-def _records(rng: np.random.Generator, n: int = 5) -> list[dict]:
+def _poses(rng: np.random.Generator, n: int = 5) -> list[HandPose]:
     glove = default_glove()
     lim = glove.hand.limits_rad()
-    recs = []
+    poses = []
     for i in range(n):
         T = np.eye(4)
         T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
         T[:3, 3] = rng.uniform([-100, -100, 300], [100, 100, 600])
         angles = rng.uniform(lim[..., 0], lim[..., 1])
         tips_px = rng.uniform(0, 640, (5, 2))
-        tips = glove.hand.tips_palm(angles) @ T[:3, :3].T + T[:3, 3]
         statuses = ["fixed", "seen", "predicted", "lost", "seen"]
         palm_status = "measured"
-        source: str | None = ["detected", "partial", "seen"][i % 3]
+        source: str | None = ["detected", "partial", "tracked"][i % 3]
         if i == 2:  # the palm lost: no pose, no tips in the camera frame
-            T, tips, palm_status, source = None, np.full((5, 3), np.nan), "lost", None
+            palm_status, source = "lost", None
         tips_px[3] = np.nan  # the lost digit's cap is not seen
-        recs.append(
-            pose_record(
+        poses.append(
+            make_pose(
                 frame_index=10 + i,
                 timestamp_s=0.5 + i / 30,
                 palm_status=palm_status,
@@ -50,13 +46,13 @@ def _records(rng: np.random.Generator, n: int = 5) -> list[dict]:
                 digit_statuses=statuses,
                 confidences=[0, 0.9, 0, 0, 0.75],
                 tips_px=tips_px,
-                tips_camera=tips,
                 angles_rad=angles,
-                marker_error_px=0.1 * i if T is not None else math.nan,
+                marker_error_px=0.1 * i if palm_status != "lost" else math.nan,
                 palm_source=source,
+                hand=glove.hand,
             )
         )
-    return recs
+    return poses
 
 
 def _read(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -103,105 +99,90 @@ def test_header() -> None:
     assert len(COLUMNS) == 12 + 5 * 11 == len(set(COLUMNS))
 
 
-def _check_round_trip(rows: list[dict[str, str]], recs: list[dict], *, with_extras: bool) -> None:
-    stream = stream_from_records(recs)
-    assert len(rows) == len(recs)
-    for i, (row, rec) in enumerate(zip(rows, recs, strict=True)):
-        assert int(row["frame"]) == rec["frame"]
-        assert float(row["timestamp_s"]) == pytest.approx(rec["timestamp_s"], abs=1e-9)
-        assert row["palm_status"] == rec["palm"]["status"]
-        if with_extras:
-            assert row["palm_source"] == (rec["palm"]["source"] or "")
-            err = rec["palm"]["marker_error_px"]
-            assert (row["palm_marker_error_px"] == "") == (err is None)
-            if err is not None:
-                assert float(row["palm_marker_error_px"]) == pytest.approx(err, abs=1e-9)
-        else:
-            assert row["palm_source"] == "" and row["palm_marker_error_px"] == ""
+def _check_round_trip(rows: list[dict[str, str]], poses: list[HandPose]) -> None:
+    assert len(rows) == len(poses)
+    for row, pose in zip(rows, poses, strict=True):
+        assert int(row["frame"]) == pose.frame_index
+        assert float(row["timestamp_s"]) == pytest.approx(pose.timestamp_s, abs=1e-6)
+        assert row["palm_status"] == pose.palm.status.value
+        assert row["palm_source"] == ("" if pose.palm.source is None else pose.palm.source.value)
+        err = pose.palm.marker_error_px
+        assert (row["palm_marker_error_px"] == "") == math.isnan(err)
+        if not math.isnan(err):
+            assert float(row["palm_marker_error_px"]) == pytest.approx(err, abs=1e-4)
         palm = [row[c] for c in COLUMNS[5:12]]
-        T = stream.T_camera_palm[i]
-        if rec["palm"]["T_camera_palm"] is None:
+        T = pose.T_camera_palm
+        if T is None:
             assert palm == [""] * 7
         else:
             np.testing.assert_allclose([float(v) for v in palm[:3]], T[:3, 3], atol=1e-4)
             q = np.array([float(v) for v in palm[3:]])
             assert q[3] >= 0
             np.testing.assert_allclose(Rotation.from_quat(q).as_matrix(), T[:3, :3], atol=1e-6)
-        for d in DIGITS:
-            digit = rec["digits"][d]
-            assert row[f"{d}_status"] == digit["status"]
-            assert float(row[f"{d}_confidence"]) == pytest.approx(digit["confidence"])
-            for cols, key in (
-                ((f"{d}_tip_u_px", f"{d}_tip_v_px"), "tip_px"),
-                ((f"{d}_tip_x_mm", f"{d}_tip_y_mm", f"{d}_tip_z_mm"), "tip_camera_mm"),
+        for d in pose.digits:
+            n = d.name
+            assert row[f"{n}_status"] == d.status.value
+            assert float(row[f"{n}_confidence"]) == pytest.approx(d.confidence)
+            for cols, value, decimals in (
+                ((f"{n}_tip_u_px", f"{n}_tip_v_px"), d.tip_px, 3),
+                ((f"{n}_tip_x_mm", f"{n}_tip_y_mm", f"{n}_tip_z_mm"), d.tip_camera, 3),
             ):
                 cells = [row[c] for c in cols]
-                if digit[key] is None:
+                if np.all(np.isnan(value)):
                     assert cells == [""] * len(cols)
                 else:
-                    np.testing.assert_allclose([float(c) for c in cells], digit[key], atol=1e-9)
-            for j in JOINT_NAMES[d]:
-                assert float(row[f"{d}_{j}_deg"]) == pytest.approx(digit["joints_deg"][j], abs=1e-9)
-        assert stream.digit_status[i, 3] == "lost"
+                    np.testing.assert_allclose(
+                        [float(c) for c in cells], value, atol=0.5 * 10**-decimals
+                    )
+            for j, a in zip(JOINT_NAMES[n], d.angles_rad, strict=True):
+                assert float(row[f"{n}_{j}_deg"]) == pytest.approx(np.degrees(a), abs=5e-7)
+        assert pose.digits[3].status.value == "lost"
 
 
-def test_write_csv_from_records_round_trips(tmp_path: Path, rng: np.random.Generator) -> None:
-    recs = _records(rng)
+def test_write_csv_round_trips(tmp_path: Path, rng: np.random.Generator) -> None:
+    poses = _poses(rng)
     out = tmp_path / "poses.csv"
-    assert write_csv(recs, out) == len(recs)
+    assert write_csv(poses, out) == len(poses)
     header, rows = _read(out)
     assert tuple(header) == COLUMNS
-    _check_round_trip(rows, recs, with_extras=True)
-    # nulls are empty cells, and numpy reads the numbers back as NaN there
+    _check_round_trip(rows, poses)
+    # NaN is an empty cell, and numpy reads the numbers back as NaN there
     assert rows[2]["palm_x_mm"] == "" and rows[2]["index_tip_x_mm"] == ""
     assert rows[0]["ring_tip_u_px"] == ""
     table = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding="utf-8")
     assert np.isnan(table["palm_quat_w"][2]) and not np.isnan(table["palm_quat_w"][0])
 
 
-def test_write_csv_from_a_stream(tmp_path: Path, rng: np.random.Generator) -> None:
-    recs = _records(rng)
-    out = tmp_path / "poses.csv"
-    assert write_csv(stream_from_records(recs), out) == len(recs)
-    _check_round_trip(_read(out)[1], recs, with_extras=False)
-
-
 def test_table_writer_flushes_each_row(tmp_path: Path, rng: np.random.Generator) -> None:
-    recs = _records(rng, 3)
+    poses = _poses(rng, 3)
     out = tmp_path / "live.csv"
     with PoseTableWriter(out) as w:
         assert tuple(_read(out)[0]) == COLUMNS  # the header is on disk at once
-        for n, rec in enumerate(recs, start=1):
-            w.write(rec)
+        for n, pose in enumerate(poses, start=1):
+            w.write(pose)
             assert len(_read(out)[1]) == n  # readable while still open
-        with pytest.raises(InputError, match="not an imageglove pose-stream line"):
-            w.write({"format": "something else"})
-    _check_round_trip(_read(out)[1], recs, with_extras=True)
+    _check_round_trip(_read(out)[1], poses)
 
 
-def test_empty_and_invalid(tmp_path: Path, rng: np.random.Generator) -> None:
+def test_empty_and_unwritable(tmp_path: Path, rng: np.random.Generator) -> None:
     out = tmp_path / "empty.csv"
     assert write_csv([], out) == 0
     header, rows = _read(out)
     assert tuple(header) == COLUMNS and rows == []
-    bad = _records(rng, 1)
-    del bad[0]["digits"]["ring"]
-    with pytest.raises(InputError, match="record 0"):
-        write_csv(bad, tmp_path / "bad.csv")
     with pytest.raises(InputError, match="cannot write the CSV table"):
-        write_csv(_records(rng, 1), tmp_path)  # a folder
+        write_csv(_poses(rng, 1), tmp_path)  # a folder
 
 
-def _stream_file(tmp_path: Path, recs: list[dict]) -> Path:
+def _stream_file(tmp_path: Path, poses: list[HandPose]) -> Path:
     path = tmp_path / "poses.jsonl"
     with PoseStreamWriter(path) as w:
-        for r in recs:
-            w.write(r)
+        for p in poses:
+            w.write(p)
     return path
 
 
 def test_export_csv_command_registered(tmp_path: Path, rng: np.random.Generator) -> None:
-    recs = _records(rng)
+    recs = _poses(rng)
     poses = _stream_file(tmp_path, recs)
     out = tmp_path / "poses.csv"
     p = argparse.ArgumentParser()
@@ -209,24 +190,24 @@ def test_export_csv_command_registered(tmp_path: Path, rng: np.random.Generator)
     export.register(sub)
     a = p.parse_args(["export-csv", str(poses), "--out", str(out)])
     assert a.handler(a) == 0
-    _check_round_trip(_read(out)[1], recs, with_extras=True)
+    _check_round_trip(_read(out)[1], recs)
 
 
 def test_export_csv_cli(
     tmp_path: Path, rng: np.random.Generator, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    recs = _records(rng)
+    recs = _poses(rng)
     poses = _stream_file(tmp_path, recs)
     out = tmp_path / "poses.csv"
     assert main(["export-csv", str(poses), "--out", str(out)]) == 0
     assert f"{len(recs)} rows" in capsys.readouterr().out
-    _check_round_trip(_read(out)[1], recs, with_extras=True)
-    assert len(read_pose_stream(poses)) == len(_read(out)[1])
+    _check_round_trip(_read(out)[1], recs)
+    assert len(list(read_poses(poses))) == len(_read(out)[1])
     # errors: one line each, exit code 2
     assert main(["export-csv", str(tmp_path / "missing.jsonl"), "--out", str(out)]) == 2
     assert "not found" in capsys.readouterr().err
     bad = tmp_path / "bad.jsonl"
-    bad.write_text('{"format": "imageglove-poses", "version": 1}\n')
+    bad.write_text('{"format": "imageglove-poses", "version": 2}\n')
     assert main(["export-csv", str(bad), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert f"{bad}:1" in err and len(err.splitlines()) == 1

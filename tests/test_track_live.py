@@ -16,7 +16,7 @@ from imageglove.camera import default_camera
 from imageglove.cli import main
 from imageglove.glove import default_glove
 from imageglove.io import webcam
-from imageglove.io.posestream import read_pose_stream
+from pose_factory import read_stream
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_a_camera_unplugged_mid_run_ends_it_with_every_frame_kept(
     lines = err.strip().splitlines()
     assert any("stopped sending frames" in line and "--reconnect" in line for line in lines)
     assert "Traceback" not in err
-    stream = read_pose_stream(poses)
+    stream = read_stream(poses)
     tracked = int(out.split("tracked ")[1].split()[0])
     assert len(stream) == tracked >= 1
     assert np.all(np.diff(stream.frames) > 0) and stream.frames[-1] <= 23
@@ -139,7 +139,7 @@ def test_reconnect_waits_for_the_camera_and_goes_on(
     )
     assert code == 0, err
     assert "1 reconnect" in out
-    stream = read_pose_stream(poses)
+    stream = read_stream(poses)
     assert len(stream) == 12
     assert stream.frames[-1] >= 8  # frames after the reconnect, numbering going on
 
@@ -171,7 +171,7 @@ def test_a_recording_played_as_a_camera_drops_what_tracking_has_no_time_for(
         ["track", str(frames), "--realtime", "--fps", "1000", "--out", str(poses)], capsys
     )
     assert code == 0, err
-    stream = read_pose_stream(poses)
+    stream = read_stream(poses)
     assert "30 frames captured" in out
     assert 1 <= len(stream) < 30 and stream.frames[-1] == 29
     assert f"{30 - len(stream)} dropped" in out

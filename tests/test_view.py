@@ -6,6 +6,7 @@ reason, when either is missing; the HTTP and replay tests always run.
 
 from __future__ import annotations
 
+import dataclasses
 import http.client
 import json
 import math
@@ -23,10 +24,12 @@ from imageglove.camera import CameraModel, default_camera
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile, default_glove
 from imageglove.hand import DIGITS
-from imageglove.io.posestream import PoseStreamWriter, pose_record
+from imageglove.io.posestream import PoseStreamWriter, pose_to_record
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput
-from imageglove.view import LiveView, Replay, frame_event, load_records, open_replay
+from imageglove.view import LiveView, Replay, frame_event, load_poses, open_replay
 from imageglove.view.server import _frame_intervals
+from pose_factory import make_pose
 
 TIMEOUT_S = 20.0
 CHROMIUM = Path("/usr/bin/chromium")
@@ -41,6 +44,7 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 STATUSES = ["fixed", "seen", "predicted", "lost", "seen"]
+HAND = default_glove().hand
 
 
 @pytest.fixture(scope="module")
@@ -60,14 +64,15 @@ def _record(
     angles_deg: np.ndarray | None = None,
     statuses: list[str] | None = None,
     timestamp_s: float | None = None,
-) -> dict[str, Any]:
+) -> HandPose:
+    """A pose of the default glove, its joints the hand model's at the angles."""
     angles = np.zeros((5, 4)) if angles_deg is None else np.array(angles_deg, dtype=float)
     if index_pip_deg is not None:
         angles[1, 2] = index_pip_deg
     T = np.eye(4)
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # palm toward the camera, fingers up the image
     T[2, 3] = 450.0
-    return pose_record(
+    return make_pose(
         frame_index=i,
         timestamp_s=i / 30 if timestamp_s is None else timestamp_s,
         palm_status="measured",
@@ -75,8 +80,8 @@ def _record(
         digit_statuses=statuses or STATUSES,
         confidences=[0.0, 0.9, 0.0, 0.0, 0.75],
         tips_px=np.full((5, 2), 100.0),
-        tips_camera=np.zeros((5, 3)),
         angles_rad=np.radians(angles),
+        hand=HAND,
     )
 
 
@@ -91,19 +96,20 @@ def _wait_for(cond: Callable[[], bool], what: str) -> None:
 # --------------------------------------------------------------------------- the event
 
 
-def test_frame_event_carries_the_hand_models_joints(glove: GloveProfile, rng) -> None:
+def test_frame_event_carries_the_poses_joints(glove: GloveProfile, rng) -> None:
     angles_deg = rng.uniform(0, 60, (5, 4))
-    event = frame_event(
-        _record(3, angles_deg=angles_deg), glove, seq=7, fps=29.5, latency_ms=4.25, image=True
-    )
+    pose = _record(3, angles_deg=angles_deg)
+    event = frame_event(pose, glove, seq=7, fps=29.5, latency_ms=4.25, image=True)
     assert event["seq"] == 7 and event["frame"] == 3 and event["image"] is True
     assert event["fps"] == 29.5 and event["latency_ms"] == 4.25 and event["replay"] is None
     assert [d["name"] for d in event["digits"]] == list(DIGITS)
     assert [d["status"] for d in event["digits"]] == STATUSES
-    # the record's degrees (3 decimals) through the glove's forward kinematics, to 0.01 mm
-    expected = glove.hand.joint_points_palm(np.radians(np.round(angles_deg, 3)))
+    # the pose's own joints, to the event's 0.001 mm
     got = np.array([d["joints_palm_mm"] for d in event["digits"]])
-    np.testing.assert_allclose(got, expected, atol=0.01)
+    np.testing.assert_allclose(got, pose.joints_palm(), rtol=0, atol=5e-4)
+    np.testing.assert_allclose(
+        got, glove.hand.joint_points_palm(np.radians(angles_deg)), rtol=0, atol=5e-4
+    )
     assert event["digits"][2]["radius_mm"] == pytest.approx(
         glove.hand.digits[2].radius_mm, abs=1e-3
     )
@@ -115,10 +121,14 @@ def test_frame_event_carries_the_hand_models_joints(glove: GloveProfile, rng) ->
     json.dumps(event, allow_nan=False)  # valid JSON for the browser
 
 
-def test_frame_event_without_an_angle_draws_no_digit(glove: GloveProfile) -> None:
-    rec = _record()
-    rec["digits"]["ring"]["joints_deg"]["pip"] = None
-    event = frame_event(rec, glove, seq=1)
+def test_frame_event_without_joints_draws_no_digit(glove: GloveProfile) -> None:
+    pose = _record()
+    ring = pose.digit("ring")
+    angles = ring.angles_rad.copy()
+    angles[2] = np.nan
+    ring = dataclasses.replace(ring, angles_rad=angles, joints_palm=np.full((4, 3), np.nan))
+    pose = dataclasses.replace(pose, digits=(*pose.digits[:3], ring, pose.digits[4]))
+    event = frame_event(pose, glove, seq=1)
     assert event["digits"][3]["joints_palm_mm"] is None
     assert event["digits"][3]["joints_deg"]["pip"] is None
     assert event["digits"][2]["joints_palm_mm"] is not None
@@ -226,9 +236,11 @@ def test_a_browser_that_never_reads_does_not_stall_send(
         reading = threading.Thread(target=read)
         reading.start()
 
+        poses = [_record(i) for i in range(1, frames)]  # made before: only send() is timed
+
         def track() -> None:
-            for i in range(1, frames):
-                view.send(LiveOutput(_record(i), arrival_s=time.perf_counter()))
+            for i, pose in enumerate(poses, start=1):
+                view.send(LiveOutput(pose, arrival_s=time.perf_counter()))
                 if i % 5 == 0:
                     time.sleep(0.0005)  # let the connections' threads run between bursts
 
@@ -279,13 +291,13 @@ class _Collect:
 
     def send(self, out: LiveOutput) -> None:
         assert math.isnan(out.arrival_s) and out.image_bgr is None
-        self.frames.append(out.record["frame"])
+        self.frames.append(out.pose.frame_index)
 
     def close(self) -> None:
         pass
 
 
-def _write(path: Path, records: list[dict[str, Any]]) -> Path:
+def _write(path: Path, records: list[HandPose]) -> Path:
     with PoseStreamWriter(path) as w:
         for r in records:
             w.write(r)
@@ -295,7 +307,9 @@ def _write(path: Path, records: list[dict[str, Any]]) -> Path:
 def test_replay_plays_every_frame_in_order_then_stops(tmp_path: Path) -> None:
     path = _write(tmp_path / "p.jsonl", [_record(i, timestamp_s=i / 200) for i in range(8)])
     sink = _Collect()
-    with Replay.from_file(path, sink, loop=False, speed=4.0).start() as player:
+    with Replay.from_file(
+        path, sink, glove=default_glove(), loop=False, speed=4.0
+    ).start() as player:
         assert player.wait(TIMEOUT_S)
     assert sink.frames == list(range(8)) and player.frames_sent == 8
 
@@ -324,18 +338,31 @@ def test_replay_intervals_follow_the_timestamps() -> None:
     np.testing.assert_allclose(_frame_intervals(np.array([2.0])), [1 / 30])
 
 
-def test_load_records_says_which_line_is_bad(tmp_path: Path) -> None:
-    good = _record(0)
-    bad = _record(1)
+def test_load_poses_says_which_line_is_bad(tmp_path: Path, glove: GloveProfile) -> None:
+    good = pose_to_record(_record(0))
+    bad = pose_to_record(_record(1))
     bad["digits"]["index"]["status"] = "waving"
     path = tmp_path / "p.jsonl"
     path.write_text(json.dumps(good) + "\n" + json.dumps(bad) + "\n")
-    with pytest.raises(InputError, match=r"p\.jsonl:2: digit index: unknown status 'waving'"):
-        load_records(path)
+    with pytest.raises(
+        InputError, match=r"p\.jsonl:2: digits\.index\.status: unknown value 'waving'"
+    ):
+        load_poses(path, glove)
     empty = tmp_path / "empty.jsonl"
     empty.write_text("")
     with pytest.raises(InputError, match="no frames"):
-        load_records(empty)
+        load_poses(empty, glove)
+
+
+def test_a_version_1_recording_replays_with_the_gloves_joints(glove: GloveProfile) -> None:
+    """A file of main f392012 has no joints; the view draws the glove's at its angles."""
+    poses = load_poses(Path(__file__).parent / "data/posestream-v1/poses-full.jsonl", glove)
+    for pose in poses:
+        event = frame_event(pose, glove, seq=1)
+        got = np.array([d["joints_palm_mm"] for d in event["digits"]])
+        want = glove.hand.joint_points_palm(pose.angles_rad())
+        np.testing.assert_allclose(got, want, rtol=0, atol=5e-4)
+        assert {d["status"] for d in event["digits"]} <= {"seen", "predicted"}
 
 
 # --------------------------------------------------------------------------- the page
@@ -384,8 +411,8 @@ class _Page:
         page.goto(view.url)
         page.wait_for_function("window.imageglove && window.imageglove.config")
 
-    def show(self, record: dict[str, Any], **images: np.ndarray) -> None:
-        self.view.send(LiveOutput(record, arrival_s=time.perf_counter(), **images))
+    def show(self, pose: HandPose, **images: np.ndarray) -> None:
+        self.view.send(LiveOutput(pose, arrival_s=time.perf_counter(), **images))
         self.sent += 1
         self.page.wait_for_function(f"window.imageglove.drawnSeq >= {self.sent}")
 

@@ -21,9 +21,10 @@ from scipy.spatial.transform import Rotation
 
 from imageglove.glove import GloveProfile, default_glove
 from imageglove.hand import DIGITS, Handedness
-from imageglove.io.posestream import pose_record
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput
 from imageglove.streams.vmc import VMC_PORT, VmcSink, bone_names
+from pose_factory import make_pose
 
 TIMEOUT_S = 5.0
 
@@ -93,10 +94,10 @@ def record_for(
     frame: int = 0,
     palm_lost: bool = False,
     statuses: tuple[str, ...] = ("seen",) * 5,
-) -> dict:
+) -> HandPose:
     T = np.eye(4)
     T[2, 3] = 450.0
-    return pose_record(
+    return make_pose(
         frame_index=frame,
         timestamp_s=frame / 30.0,
         palm_status="lost" if palm_lost else "measured",
@@ -109,13 +110,13 @@ def record_for(
     )
 
 
-def send_and_receive(glove: GloveProfile, records: list[dict]) -> list[dict[str, tuple]]:
-    """Send the records through a VmcSink; per frame, the received bones by name."""
+def send_and_receive(glove: GloveProfile, records: list[HandPose]) -> list[dict[str, tuple]]:
+    """Send the poses through a VmcSink; per frame, the received bones by name."""
     with vmc_receiver() as (port, got, lock):
         sink = VmcSink("127.0.0.1", port, glove=glove)
         try:
             for r in records:
-                sink.send(LiveOutput(record=r))
+                sink.send(LiveOutput(pose=r))
             msgs = wait_for(got, lock, 17 * len(records))
         finally:
             sink.close()
@@ -221,7 +222,7 @@ def test_one_bundle_per_frame_ending_with_ok(
     sink = VmcSink("127.0.0.1", rx.getsockname()[1], glove=glove)
     try:
         for k in range(3):
-            sink.send(LiveOutput(record=record_for(rng.uniform(0, 60, (5, 4)), frame=k)))
+            sink.send(LiveOutput(pose=record_for(rng.uniform(0, 60, (5, 4)), frame=k)))
         datagrams = [rx.recv(65536) for _ in range(3)]
         rx.setblocking(False)
         with pytest.raises(BlockingIOError):
@@ -269,7 +270,7 @@ def test_avatar_fingers_follow_our_forward_kinematics(
     )
     for (label, angles), bones in zip(poses.items(), received, strict=True):
         got = avatar_chain(glove, bones)
-        want = expected_chain(glove, np.round(angles, 3))  # the record keeps 0.001°
+        want = expected_chain(glove, angles)
         for name in DIGITS:
             err_deg = angle_deg(got[name + "/dirs"], want[name + "/dirs"])
             assert err_deg.max() < 0.05, (label, name, err_deg)
@@ -354,9 +355,10 @@ def test_lost_digits_and_lost_palm_still_send_every_bone() -> None:
         palm_lost=True,
         statuses=("lost", "predicted", "lost", "seen", "fixed"),
     )
-    r3 = record_for(POSES["fist"], frame=2)
-    r3["digits"]["ring"]["joints_deg"]["pip"] = float("nan")  # not finite: keep the last
-    r3["digits"]["little"]["joints_deg"]["dip"] = None
+    a3 = np.array(POSES["fist"], dtype=float)
+    a3[DIGITS.index("ring"), 2] = np.nan  # not finite: keep the last
+    a3[DIGITS.index("little"), 3] = np.nan
+    r3 = record_for(a3, frame=2)
     frames = send_and_receive(glove, [r1, r2, r3])
     assert all(len(f) == 15 for f in frames)
     fist = expected_chain(glove, POSES["fist"])
@@ -380,14 +382,9 @@ def test_tracked_sequence_drives_the_avatar() -> None:
 
     glove = default_glove()
     seq = render_sequence("fist", default_camera(), glove, frames=4, seed=0)
-    frames = send_and_receive(glove, list(seq.truth))
-    for rec, bones in zip(seq.truth, frames, strict=True):
-        angles = np.array(
-            [
-                [rec["digits"][n]["joints_deg"][j] for j in rec["digits"][n]["joints_deg"]]
-                for n in DIGITS
-            ]
-        )
+    frames = send_and_receive(glove, [t.pose for t in seq.truth])
+    for truth, bones in zip(seq.truth, frames, strict=True):
+        angles = np.degrees(truth.pose.angles_rad())
         got, want = avatar_chain(glove, bones), expected_chain(glove, angles)
         for name in DIGITS:
             assert angle_deg(got[name + "/dirs"], want[name + "/dirs"]).max() < 0.05
@@ -403,7 +400,7 @@ def closed_port() -> int:
 
 def test_absent_or_stuck_receiver_never_stalls_tracking() -> None:
     glove = default_glove()
-    out = LiveOutput(record=record_for(POSES["half"]), arrival_s=time.perf_counter())
+    out = LiveOutput(pose=record_for(POSES["half"]), arrival_s=time.perf_counter())
     stuck = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)  # never read
     stuck.bind(("127.0.0.1", 0))

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import socket
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 import pytest
@@ -15,19 +15,21 @@ import websocket  # websocket-client: a receiver that reads only when asked to
 from websockets.sync.client import connect
 
 from imageglove.errors import InputError
-from imageglove.io.posestream import pose_record, stream_from_records
+from imageglove.io.posestream import PoseStream, encode_pose, read_poses
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput
 from imageglove.streams.websocket import CLOSE_TIMEOUT_S, WebSocketSink
+from pose_factory import make_pose
 
 TIMEOUT_S = 20.0
 
 
-def _record(i: int, *, pip_deg: float = 30.0) -> dict[str, Any]:
+def _record(i: int, *, pip_deg: float = 30.0) -> HandPose:
     angles = np.zeros((5, 4))
     angles[:, 2] = np.radians(pip_deg)
     T = np.eye(4)
     T[2, 3] = 450.0
-    return pose_record(
+    return make_pose(
         frame_index=i,
         timestamp_s=i / 30,
         palm_status="measured",
@@ -48,15 +50,20 @@ def _wait_for(cond: Callable[[], bool], what: str) -> None:
         time.sleep(0.005)
 
 
-def test_a_client_receives_pose_stream_objects() -> None:
+def test_a_client_receives_pose_stream_objects(tmp_path) -> None:
     with WebSocketSink(0) as sink, connect(sink.url) as client:
         assert sink.port > 0 and sink.url == f"ws://127.0.0.1:{sink.port}/"
         _wait_for(lambda: sink.clients == 1, "the client to register")
         received = []
         for i in range(5):
             sink.send(LiveOutput(_record(i, pip_deg=10.0 * i), arrival_s=time.perf_counter()))
-            received.append(json.loads(client.recv(timeout=TIMEOUT_S)))
-        stream = stream_from_records(received)
+            received.append(client.recv(timeout=TIMEOUT_S))
+        # each message is a pose-stream line: read as one, it gives the poses sent
+        lines = tmp_path / "received.jsonl"
+        lines.write_text("".join(m + "\n" for m in received))
+        poses = list(read_poses(lines))
+        assert poses == [_record(i, pip_deg=10.0 * i) for i in range(5)]
+        stream = PoseStream.from_poses(poses)
         assert stream.frames.tolist() == [0, 1, 2, 3, 4]
         np.testing.assert_allclose(np.degrees(stream.angles_rad[:, 1, 2]), [0, 10, 20, 30, 40])
         assert stream.digit_status[0].tolist() == [
@@ -66,7 +73,7 @@ def test_a_client_receives_pose_stream_objects() -> None:
             "predicted",
             "lost",
         ]
-        assert received[2] == _record(2, pip_deg=20.0)  # exactly the record, nothing added
+        assert received[2] == encode_pose(_record(2, pip_deg=20.0))  # the line, nothing added
     assert sink.stats.sent == 5 and sink.stats.dropped == 0
     assert len(sink.stats.latency_ms) == 5 and all(x >= 0 for x in sink.stats.latency_ms)
 
@@ -92,9 +99,9 @@ def test_no_client_at_all_is_fine() -> None:
 
 
 def test_a_client_that_never_reads_does_not_stall_send() -> None:
-    big = _record(0)
-    big["truth"] = {"pad": "x" * 200_000}  # 2000 of these are 400 MB: no socket buffers that
-    frames = 2000  # much, so the stuck client's backlog must be dropped, not queued
+    pad = {f"pad{k}_ms": float(k) for k in range(10_000)}
+    big = dataclasses.replace(_record(0), timings_ms=pad)  # about 200 kB: 2000 of these
+    frames = 2000  # are 400 MB, so the stuck client's backlog must be dropped, not queued
     with WebSocketSink(0) as sink:
         stuck = websocket.create_connection(sink.url, timeout=TIMEOUT_S)
         with connect(sink.url, max_size=None) as reader:
@@ -113,7 +120,8 @@ def test_a_client_that_never_reads_does_not_stall_send() -> None:
 
             def track() -> None:
                 for i in range(frames):
-                    sink.send(LiveOutput({**big, "frame": i}, arrival_s=time.perf_counter()))
+                    pose = dataclasses.replace(big, frame_index=i)
+                    sink.send(LiveOutput(pose, arrival_s=time.perf_counter()))
                     if i % 50 == 0:
                         time.sleep(0.002)  # let the server run between bursts
 

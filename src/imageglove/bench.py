@@ -21,9 +21,10 @@ from imageglove.camera import CameraModel, default_camera
 from imageglove.errors import InputError
 from imageglove.evaluation import json_ready, score
 from imageglove.glove import GloveProfile, default_glove
-from imageglove.hand import DIGITS
-from imageglove.io.posestream import hand_pose_record, pose_record, stream_from_records
-from imageglove.pipeline import HandPose, Method, Tracker, TrackerOptions
+from imageglove.hand import DIGITS, HandModel
+from imageglove.io.posestream import TRUTH_METHOD, PoseStream
+from imageglove.pipeline import Method, Tracker, TrackerOptions
+from imageglove.pose import DigitPose, DigitStatus, HandPose, PalmPose, PalmStatus, TruthFrame
 from imageglove.synth.motions import THESIS_EXPERIMENTS, Motion, MotionName, make_motion
 from imageglove.synth.render import FrameTruth, GloveRenderer, SceneOptions
 
@@ -34,35 +35,51 @@ FPS = 30.0
 MOCAP_PREFIX = "mocap:"
 
 
-def truth_record(frame_index: int, timestamp_s: float, truth: FrameTruth) -> dict[str, Any]:
-    """The ground truth of one rendered frame in the pose-stream format (docs/formats.md)."""
-    return pose_record(
-        frame_index=frame_index,
-        timestamp_s=timestamp_s,
-        palm_status="measured",
-        T_camera_palm=truth.T_camera_palm,
-        digit_statuses=["seen"] * 5,
-        confidences=[1.0] * 5,
-        tips_px=truth.tips_px,
-        tips_camera=truth.tips_camera,
-        angles_rad=truth.angles_rad,
-        truth={
-            "cap_visible_fraction": dict(
-                zip(DIGITS, (round(float(v), 4) for v in truth.cap_visible_fraction), strict=True)
-            ),
-            "marker_visible_fraction": round(float(truth.marker_visible_fraction), 4),
-        },
+#: Decimals the visible fractions of the truth keep: they are counts of pixels, and the
+#: scores' thresholds (``evaluation.CAP_VISIBLE`` ...) have been decided on these values.
+VISIBLE_FRACTION_DECIMALS = 4
+
+
+def truth_frame(
+    frame_index: int, timestamp_s: float, truth: FrameTruth, hand: HandModel
+) -> TruthFrame:
+    """The ground truth of one rendered frame (``hand`` the rendered glove's hand model,
+    whose joints the renderer drew), as the pose stream holds it (docs/formats.md)."""
+    joints_palm = hand.joint_points_palm(truth.angles_rad)
+    digits = tuple(
+        DigitPose(
+            name,
+            DigitStatus.SEEN,
+            1.0,
+            truth.angles_rad[i],
+            joints_palm[i],
+            truth.joints_camera[i],
+            truth.tips_px[i],
+        )
+        for i, name in enumerate(DIGITS)
+    )
+    pose = HandPose(
+        frame_index,
+        timestamp_s,
+        PalmPose(PalmStatus.MEASURED, truth.T_camera_palm),
+        digits,
+        TRUTH_METHOD,
+    )
+    return TruthFrame(
+        pose,
+        np.round(truth.cap_visible_fraction, VISIBLE_FRACTION_DECIMALS),
+        round(float(truth.marker_visible_fraction), VISIBLE_FRACTION_DECIMALS),
     )
 
 
 @dataclass(frozen=True)
 class RenderedSequence:
-    """``images`` (N,) BGR frames, ``timestamps_s`` (N,), ``truth`` pose-stream records."""
+    """``images`` (N,) BGR frames, ``timestamps_s`` (N,), ``truth`` each frame's truth."""
 
     name: str
     images: tuple[np.ndarray, ...]
     timestamps_s: np.ndarray
-    truth: tuple[dict[str, Any], ...]
+    truth: tuple[TruthFrame, ...]
 
 
 def image_motion_px(motion: Motion, camera: CameraModel, glove: GloveProfile) -> np.ndarray:
@@ -106,7 +123,9 @@ def render_motion(
             motion_px=None if blur_px is None else blur_px[k],
         )
         images.append(r.image_bgr)
-        truth.append(truth_record(first_index + k, float(motion.timestamps_s[k]), r.truth))
+        truth.append(
+            truth_frame(first_index + k, float(motion.timestamps_s[k]), r.truth, glove.hand)
+        )
         if on_frame is not None:
             on_frame()
     label = name if name is not None else str(getattr(motion.name, "value", motion.name))
@@ -162,8 +181,8 @@ def track_sequence(
     first_index: int = 0,
     on_pose: Callable[[HandPose, np.ndarray], None] | None = None,
     tracker: Tracker | None = None,
-) -> list[dict[str, Any]]:
-    """Track a rendered sequence from a fresh tracker; returns pose-stream records.
+) -> list[HandPose]:
+    """Track a rendered sequence from a fresh tracker; returns the poses.
 
     ``tracker``: one to reuse (built for this camera, glove and method), ``reset()`` first
     so that it starts as a fresh one would; building one takes about 0.2 s.
@@ -177,14 +196,14 @@ def track_sequence(
         )
     else:
         tracker.reset()
-    records = []
+    poses = []
     for k, (img, ts) in enumerate(zip(seq.images, seq.timestamps_s, strict=True)):
         pose = tracker.process(img, float(ts))
         pose = replace(pose, frame_index=first_index + k)
-        records.append(hand_pose_record(pose))
+        poses.append(pose)
         if on_pose is not None:
             on_pose(pose, img)
-    return records
+    return poses
 
 
 # --------------------------------------------------------------------------- conditions
@@ -632,8 +651,8 @@ def run_bench(
         if progress is not None:
             progress(done, total)
 
-    # group -> method -> (estimate records, truth records)
-    streams: dict[str, dict[str, tuple[list, list]]] = {}
+    # group -> method -> (estimated poses, truth)
+    streams: dict[str, dict[str, tuple[list[HandPose], list[TruthFrame]]]] = {}
     per_exp: dict[str, dict[str, Any]] = {}
     first = 0
     threads = cv2.getNumThreads()
@@ -691,7 +710,7 @@ def run_bench(
                 truth_all += seq.truth
                 if p.group == "experiments":
                     per_exp.setdefault(p.name, {})[method.value] = score(
-                        stream_from_records(est), stream_from_records(list(seq.truth))
+                        PoseStream.from_poses(est), PoseStream.from_truth(seq.truth)
                     )
         finally:
             cv2.setNumThreads(threads)
@@ -700,7 +719,7 @@ def run_bench(
     summary: dict[str, Any] = {}
     for method in config.methods:
         m = method.value
-        s = _score_pool(streams, ["experiments"], m)
+        s: dict[str, Any] = _score_pool(streams, ["experiments"], m)
         occlusion = _score_pool(streams, ["experiments", "occluded"], m)
         for key in OCCLUSION_KEYS:
             s[key] = occlusion.get(key, math.nan)
@@ -733,17 +752,20 @@ def run_bench(
 
 
 def _score_pool(
-    streams: dict[str, dict[str, tuple[list, list]]], groups: Sequence[str], method: str
-) -> dict[str, Any]:
+    streams: dict[str, dict[str, tuple[list[HandPose], list[TruthFrame]]]],
+    groups: Sequence[str],
+    method: str,
+) -> dict[str, float]:
     """``score`` of the named groups' sequences pooled (an empty dict if none ran)."""
-    est, truth = [], []
+    est: list[HandPose] = []
+    truth: list[TruthFrame] = []
     for g in groups:
         e, t = streams.get(g, {}).get(method, ([], []))
         est += e
         truth += t
     if not est:
         return {}
-    return score(stream_from_records(est), stream_from_records(truth))
+    return score(PoseStream.from_poses(est), PoseStream.from_truth(truth))
 
 
 def summary_columns(report: dict[str, Any], methods: Sequence[str]) -> dict[str, dict]:

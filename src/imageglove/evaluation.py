@@ -7,6 +7,7 @@ demo print, so a recording scored by hand and the bench agree by construction.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,7 @@ MARKER_PARTLY = 0.5
 PALM_OK_MM = 5.0
 PALM_OK_DEG = 3.0
 #: A tip is still when its true position moves less than this from one frame to the next
-#: (mm; the pose stream stores positions to 0.001 mm), and a still stretch counts for
+#: (mm; version-1 pose streams stored positions to 0.001 mm), and a still stretch counts for
 #: jitter when the tip is tracked in at least ``MIN_RUN_FRAMES`` of its frames.
 STILL_MM = 1e-3
 MIN_RUN_FRAMES = 10
@@ -66,15 +67,6 @@ def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
         [M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1
     )
     return np.degrees(np.arctan2(np.linalg.norm(v, axis=1) / 2.0, c))
-
-
-def _truth_field(truth: PoseStream, key: str, shape: tuple[int, ...], fill: float) -> np.ndarray:
-    out = np.full((len(truth), *shape), fill)
-    for i, t in enumerate(truth.truth):
-        if key in t:
-            v = t[key]
-            out[i] = [v[n] for n in DIGITS] if isinstance(v, dict) else v
-    return out
 
 
 def segments(frames: np.ndarray, timestamps_s: np.ndarray) -> list[slice]:
@@ -192,7 +184,7 @@ def _runs(mask: np.ndarray) -> list[slice]:
     ]
 
 
-def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
+def score(estimate: PoseStream, truth: PoseStream) -> dict[str, float]:
     """Error summary of ``estimate`` against ``truth`` over the frames both hold.
 
     Returns a flat dict: fingertip errors (mm) of the four fingers with visible caps, the
@@ -210,13 +202,13 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
             "the estimate and the truth share no frame numbers; score a pose "
             "stream against the truth of the same recording"
         )
-    cap_vis = _truth_field(truth, "cap_visible_fraction", (5,), 1.0)[it]
-    marker_vis = _truth_field(truth, "marker_visible_fraction", (), 1.0)[it]
+    cap_vis = truth.cap_visible_fraction[it]
+    marker_vis = truth.marker_visible_fraction[it]
     palm_ok = estimate.palm_status[ie] != "lost"
     measured = estimate.palm_status[ie] == "measured"
     st = estimate.digit_status[ie]
     tracked = st == "seen"
-    out: dict[str, Any] = {"frames": int(common.size)}
+    out: dict[str, float] = {"frames": int(common.size)}
 
     # fingertips (camera frame, mm)
     tip_err = np.linalg.norm(estimate.tips_camera[ie] - truth.tips_camera[it], axis=2)
@@ -325,7 +317,7 @@ TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def format_table(columns: dict[str, dict[str, Any]]) -> str:
+def format_table(columns: Mapping[str, Mapping[str, Any]]) -> str:
     """A text table: one row per metric, one column per named summary."""
     names = list(columns)
     width = max(len(r[1]) + len(r[2]) for r in TABLE_ROWS) + 4
@@ -359,7 +351,7 @@ CONDITION_COLUMNS: tuple[tuple[str, str, int], ...] = (
 )
 
 
-def format_conditions_table(conditions: dict[str, dict[str, dict[str, Any]]]) -> str:
+def format_conditions_table(conditions: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
     """A text table: one row per (condition, method), one column per key metric.
 
     ``conditions`` maps a condition's name to ``{method: metrics}``. Tip errors are mm,

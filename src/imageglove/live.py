@@ -24,7 +24,6 @@ import numpy as np
 from imageglove.camera import CameraModel
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
-from imageglove.io.posestream import hand_pose_record
 from imageglove.io.sources import Frame
 from imageglove.overlay import annotate
 from imageglove.pipeline import HandPose, Tracker
@@ -67,7 +66,7 @@ def run_live(
     frames : the source; each ``Frame.index`` becomes the pose's frame number (so frames a
         live source dropped show as gaps) and ``Frame.arrival_s`` the start of its latency
     tracker : the tracker, for this camera and glove
-    sinks : where each pose goes (``LiveOutput`` with the record, the image, the overlay)
+    sinks : where each pose goes (``LiveOutput`` with the pose, the image, the overlay)
     draw_overlay : draw the pose over the frame for the sinks that show it (the live
         view, the annotated video)
     max_frames : stop after this many frames
@@ -100,7 +99,7 @@ def run_live(
             # a file's frames "arrive" when the loop takes them
             arrival = frame.arrival_s if math.isfinite(frame.arrival_s) else t0
             out = LiveOutput(
-                record=hand_pose_record(pose),
+                pose=pose,
                 arrival_s=arrival,
                 image_bgr=frame.image_bgr,
                 overlay_bgr=overlay,

@@ -8,18 +8,25 @@ import numpy as np
 from imageglove.camera import CameraModel
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
+from imageglove.pose import HandPose
 
 _GREY = (150, 150, 150)
 
 
 def annotate(
-    frame_bgr: np.ndarray, pose, camera: CameraModel, glove: GloveProfile, *, label: str = ""
+    frame_bgr: np.ndarray,
+    pose: HandPose,
+    camera: CameraModel,
+    glove: GloveProfile,
+    *,
+    label: str = "",
 ) -> np.ndarray:
     """A copy of the frame with the pose drawn on it.
 
     Caps: a ring at each centroid in the cap's colour. Palm: the marker's axes (x red,
-    y green, z blue, one marker side long). Skeleton: each digit from its base through its
-    joints to the tip, in the cap's colour when tracked, grey when lost, thin when fixed.
+    y green, z blue, one marker side long). Skeleton: each digit from the wrist through the
+    pose's joints (``DigitPose.joints_camera``) to the tip, in the cap's colour when seen,
+    grey otherwise, thin when fixed; none where the joints are unknown.
     """
     out = frame_bgr.copy()
     colors = [tuple(int(c) for c in bgr) for bgr in glove.cap_colors_bgr]
@@ -32,11 +39,9 @@ def annotate(
         cv2.drawFrameAxes(
             out, camera.camera_matrix, camera.dist_coeffs, rvec, T[:3, 3], glove.marker.size_mm, 2
         )
-        joints = glove.hand.joint_points_palm(pose.angles_rad())  # (5, 4, 3)
-        wrist = glove.wrist_palm_mm
-        pts = np.concatenate([joints.reshape(-1, 3), wrist[None]])
-        cam = pts @ T[:3, :3].T + T[:3, 3]
-        if np.all(cam[:, 2] > 1.0):
+        wrist = glove.wrist_palm_mm @ T[:3, :3].T + T[:3, 3]
+        cam = np.concatenate([pose.joints_camera().reshape(-1, 3), wrist[None]])
+        if np.all(cam[:, 2] > 1.0):  # False for NaN joints too
             px = camera.project(cam)
             w = px[-1]
             px = px[:-1].reshape(5, 4, 2)

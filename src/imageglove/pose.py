@@ -221,3 +221,24 @@ class HandPose(_ArrayEq):
     def confidences(self) -> np.ndarray:
         """(5,) 0–1."""
         return np.array([d.confidence for d in self.digits])
+
+
+@dataclass(frozen=True, eq=False)
+class TruthFrame(_ArrayEq):
+    """The ground truth of one rendered frame: the true pose and how much of it the camera saw.
+
+    ``pose`` the true hand (every digit ``seen`` with confidence 1, the palm ``measured``,
+    ``method`` ``"truth"``); ``cap_visible_fraction`` (5,) 0–1 in ``DIGITS`` order, each
+    cap's area not hidden by the hand, the image border or anything else; and
+    ``marker_visible_fraction`` 0–1 the same for the palm marker (``synth.render.FrameTruth``;
+    ``evaluation.score`` decides from them which frames count).
+    """
+
+    pose: HandPose
+    cap_visible_fraction: np.ndarray
+    marker_visible_fraction: float
+
+    def __post_init__(self) -> None:
+        v = _frozen_array(self.cap_visible_fraction, (5,))
+        object.__setattr__(self, "cap_visible_fraction", v)
+        object.__setattr__(self, "marker_visible_fraction", float(self.marker_visible_fraction))

@@ -201,8 +201,8 @@ def cmd_render(a: argparse.Namespace) -> int:
     save_camera(camera, out / "camera.yaml")
     save_glove(glove, out / "glove.toml")
     with PoseStreamWriter(out / "truth.jsonl") as w:
-        for rec in seq.truth:
-            w.write(rec)
+        for frame in seq.truth:
+            w.write(frame)
     for k, img in enumerate(seq.images):
         cv2.imwrite(str(out / "frames" / f"{k:06d}.png"), img)
     if not a.no_video:
@@ -218,9 +218,11 @@ def cmd_render(a: argparse.Namespace) -> int:
 
 def cmd_score(a: argparse.Namespace) -> int:
     from imageglove.evaluation import format_table, json_ready, score
-    from imageglove.io.posestream import read_pose_stream
+    from imageglove.io.posestream import PoseStream, read_poses, read_truth
 
-    summary = score(read_pose_stream(a.poses), read_pose_stream(a.truth))
+    summary = score(
+        PoseStream.from_poses(read_poses(a.poses)), PoseStream.from_truth(read_truth(a.truth))
+    )
     if a.json:
         print(json.dumps(json_ready(summary), indent=2))
     else:
@@ -285,10 +287,11 @@ def cmd_demo(a: argparse.Namespace) -> int:
     from imageglove.camera import default_camera, save_camera
     from imageglove.evaluation import format_table, score
     from imageglove.glove import default_glove, save_glove
-    from imageglove.io.posestream import PoseStreamWriter, stream_from_records
+    from imageglove.io.posestream import PoseStream, PoseStreamWriter
     from imageglove.io.video import VideoSink
     from imageglove.overlay import annotate
     from imageglove.pipeline import Method
+    from imageglove.pose import HandPose, TruthFrame
 
     out: Path = a.out
     try:
@@ -301,9 +304,9 @@ def cmd_demo(a: argparse.Namespace) -> int:
     method = Method(a.method)
     cv2.setNumThreads(1)
     total = a.frames * len(EXPERIMENTS)
-    columns: dict[str, dict[str, Any]] = {}
-    est_all: list[dict[str, Any]] = []
-    truth_all: list[dict[str, Any]] = []
+    columns: dict[str, dict[str, float]] = {}
+    est_all: list[HandPose] = []
+    truth_all: list[TruthFrame] = []
     print(
         f"imageglove demo: {len(EXPERIMENTS)} synthetic experiments x {a.frames} frames, "
         f"method '{method.value}', camera {camera.width}x{camera.height} (no camera needed)"
@@ -327,21 +330,21 @@ def cmd_demo(a: argparse.Namespace) -> int:
                 on_frame=render_prog,
             )
 
-            def on_pose(pose, img, _name=name) -> None:
+            def on_pose(pose: HandPose, img: Any, _name: str = name) -> None:
                 video.write(annotate(img, pose, camera, glove, label=_name))
                 track_prog()
 
             est = track_sequence(seq, camera, glove, method, first_index=first, on_pose=on_pose)
-            for rec in est:
-                poses.write(rec)
-            for rec in seq.truth:
-                truth_w.write(rec)
-            columns[name] = score(stream_from_records(est), stream_from_records(list(seq.truth)))
+            for pose in est:
+                poses.write(pose)
+            for frame in seq.truth:
+                truth_w.write(frame)
+            columns[name] = score(PoseStream.from_poses(est), PoseStream.from_truth(seq.truth))
             est_all += est
             truth_all += seq.truth
             first += a.frames
     columns = {
-        "all": score(stream_from_records(est_all), stream_from_records(truth_all)),
+        "all": score(PoseStream.from_poses(est_all), PoseStream.from_truth(truth_all)),
         **columns,
     }
     print()

@@ -54,11 +54,12 @@ def run_bvh(a: argparse.Namespace) -> int:
     from imageglove.errors import InputError
     from imageglove.glove import default_glove, load_glove
     from imageglove.io.bvh import held_palm_poses, tip_mismatch_mm, write_bvh
-    from imageglove.io.posestream import read_pose_stream
+    from imageglove.io.posestream import read_poses
 
-    stream = read_pose_stream(a.poses)
+    # no hand model: a version-1 file's tips are then its own, which the check needs
+    poses = list(read_poses(a.poses))
     glove = load_glove(a.glove) if a.glove else default_glove()
-    gap = tip_mismatch_mm(stream, glove)
+    gap = tip_mismatch_mm(poses, glove)
     if math.isfinite(gap) and gap > MISMATCH_LIMIT_MM:
         which = str(a.glove) if a.glove else "the default right-hand profile"
         raise InputError(
@@ -66,22 +67,22 @@ def run_bvh(a: argparse.Namespace) -> int:
             f"{gap:.1f} mm from that skeleton's; pass the profile used for tracking with "
             "--glove"
         )
-    write_bvh(stream, glove, a.out, fps=a.fps)
-    _, held = held_palm_poses(stream)
+    write_bvh(poses, glove, a.out, fps=a.fps)
+    _, held = held_palm_poses(poses)
     note = (
         f"; {held} frame{'s' if held != 1 else ''} without a palm pose hold the last pose"
         if held
         else ""
     )
-    print(f"wrote {a.out}: {len(stream)} frames, {glove.handedness} hand{note}")
+    print(f"wrote {a.out}: {len(poses)} frames, {glove.handedness} hand{note}")
     return 0
 
 
 def run_csv(a: argparse.Namespace) -> int:
-    from imageglove.io.posestream import iter_records, read_pose_stream
+    from imageglove.io.posestream import read_poses
     from imageglove.io.table import COLUMNS, write_csv
 
-    read_pose_stream(a.poses)  # validates, naming the file and line of any error
-    n = write_csv([rec for _, rec in iter_records(a.poses)], a.out)
+    poses = list(read_poses(a.poses))  # all read first: a bad line leaves no CSV
+    n = write_csv(poses, a.out)
     print(f"wrote {a.out}: {n} rows, {len(COLUMNS)} columns")
     return 0

@@ -64,7 +64,7 @@ def run(a: argparse.Namespace) -> int:
     )
     try:
         print(
-            f"view: {view.url}  ({len(player.records)} frames of {a.poses}; Ctrl-C stops)",
+            f"view: {view.url}  ({len(player.poses)} frames of {a.poses}; Ctrl-C stops)",
             file=sys.stderr,
             flush=True,
         )

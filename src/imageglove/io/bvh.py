@@ -25,6 +25,7 @@ from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS, DigitModel
 from imageglove.io.posestream import PoseStream
+from imageglove.pose import HandPose
 
 #: The rotation channels of every joint, in this order: R = Rz · Ry · Rx (intrinsic ZYX).
 ROTATION_CHANNELS = ("Zrotation", "Yrotation", "Xrotation")
@@ -73,7 +74,7 @@ def euler_zyx_deg(R: np.ndarray) -> np.ndarray:
     return np.degrees([z, y, x])
 
 
-def frame_time_s(stream: PoseStream, fps: float | None = None) -> float:
+def frame_time_s(poses: Sequence[HandPose], fps: float | None = None) -> float:
     """The BVH frame time: ``1 / fps``, else the median step between timestamps.
 
     Raises
@@ -86,24 +87,24 @@ def frame_time_s(stream: PoseStream, fps: float | None = None) -> float:
         if not (math.isfinite(fps) and fps > 0):
             raise InputError(f"the frame rate must be positive, got {fps}")
         return 1.0 / float(fps)
-    steps = np.diff(np.asarray(stream.timestamps_s, dtype=np.float64))
+    steps = np.diff(np.array([p.timestamp_s for p in poses], dtype=np.float64))
     step = float(np.median(steps)) if steps.size else math.nan
     if not (math.isfinite(step) and step > 0):
         raise InputError(
             "cannot tell the frame time from the stream's timestamps "
-            f"({len(stream)} frame(s)); give the frame rate (--fps)"
+            f"({len(poses)} frame(s)); give the frame rate (--fps)"
         )
     return step
 
 
-def held_palm_poses(stream: PoseStream) -> tuple[np.ndarray, int]:
+def held_palm_poses(poses: Sequence[HandPose]) -> tuple[np.ndarray, int]:
     """``T_camera_palm`` per frame with every gap filled, and how many frames were filled.
 
     A frame without a palm pose holds the last pose before it; frames before the first
     pose take the first one; with no pose at all the palm stays at the camera's origin
     (identity). Returns ``(N, 4, 4)`` mm and the count of filled frames.
     """
-    T = np.array(stream.T_camera_palm, dtype=np.float64).reshape(-1, 4, 4)
+    T = PoseStream.from_poses(poses).T_camera_palm
     have = np.all(np.isfinite(T.reshape(len(T), -1)), axis=1)
     filled = int(np.count_nonzero(~have))
     if not have.any():
@@ -117,15 +118,17 @@ def held_palm_poses(stream: PoseStream) -> tuple[np.ndarray, int]:
     return out, filled
 
 
-def tip_mismatch_mm(stream: PoseStream, glove: GloveProfile) -> float:
-    """Median distance (mm) between the stream's tips and this profile's skeleton at the
-    stream's angles and palm poses; NaN when no frame has both.
+def tip_mismatch_mm(poses: Sequence[HandPose], glove: GloveProfile) -> float:
+    """Median distance (mm) between the poses' tips (``DigitPose.tip_camera``) and this
+    profile's skeleton at the poses' angles and palm poses; NaN when no frame has both.
 
-    A tracker writes the tip of the skeleton it fitted, so a stream tracked with this
-    profile gives about 0.001 mm (rounding); another profile or the other hand gives tens
-    of millimetres.
+    A tracker reports the tip of the skeleton it fitted, so poses tracked with this
+    profile give about 0 mm (0.001 mm from a version-1 file, which rounded them; read such
+    a file without a hand model, or its tips are this profile's by construction); another
+    profile or the other hand gives tens of millimetres.
     """
-    T = np.asarray(stream.T_camera_palm, dtype=np.float64)
+    stream = PoseStream.from_poses(poses)
+    T = stream.T_camera_palm
     dists = []
     for i in range(len(stream)):
         if not np.all(np.isfinite(T[i])):
@@ -184,12 +187,12 @@ def _hierarchy(glove: GloveProfile) -> list[str]:
     return lines
 
 
-def bvh_text(stream: PoseStream, glove: GloveProfile, *, fps: float | None = None) -> str:
-    """The stream as BVH text: the profile's hand hierarchy and one motion frame per record.
+def bvh_text(poses: Sequence[HandPose], glove: GloveProfile, *, fps: float | None = None) -> str:
+    """The poses as BVH text: the profile's hand hierarchy and one motion frame per pose.
 
     Parameters
     ----------
-    stream : the poses; angles in chain order, ``T_camera_palm`` in mm
+    poses : the poses, in order (``io.posestream.read_poses``)
     glove : the profile the stream was tracked with (its skeleton gives the OFFSETs)
     fps : frames per second of the motion; default: from the median timestamp step
 
@@ -204,14 +207,14 @@ def bvh_text(stream: PoseStream, glove: GloveProfile, *, fps: float | None = Non
     InputError
         An empty stream, non-finite joint angles, or no frame time (:func:`frame_time_s`).
     """
-    n = len(stream)
+    n = len(poses)
     if n == 0:
         raise InputError("the pose stream holds no frames")
-    angles = np.asarray(stream.angles_rad, dtype=np.float64)
+    angles = PoseStream.from_poses(poses).angles_rad
     if not np.all(np.isfinite(angles)):
         raise InputError("the pose stream has joint angles that are not numbers")
-    dt = frame_time_s(stream, fps)
-    T, _ = held_palm_poses(stream)
+    dt = frame_time_s(poses, fps)
+    T, _ = held_palm_poses(poses)
     bases = [euler_zyx_deg(d.T_palm_base[:3, :3] @ R_base_joint(d)) for d in glove.hand.digits]
     deg = np.degrees(angles)
     lines = _hierarchy(glove)
@@ -231,7 +234,7 @@ def bvh_text(stream: PoseStream, glove: GloveProfile, *, fps: float | None = Non
 
 
 def write_bvh(
-    stream: PoseStream, glove: GloveProfile, path: str | Path, *, fps: float | None = None
+    poses: Sequence[HandPose], glove: GloveProfile, path: str | Path, *, fps: float | None = None
 ) -> None:
     """Write :func:`bvh_text` to ``path``.
 
@@ -240,7 +243,7 @@ def write_bvh(
     InputError
         As :func:`bvh_text`, or the file cannot be written.
     """
-    text = bvh_text(stream, glove, fps=fps)
+    text = bvh_text(poses, glove, fps=fps)
     try:
         Path(path).write_text(text, encoding="utf-8")
     except OSError as exc:

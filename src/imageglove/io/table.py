@@ -2,7 +2,7 @@
 
 For spreadsheets and data-frame libraries: the header row names every column with its unit
 (:data:`COLUMNS`), the palm pose is a position and a quaternion ``(x, y, z, w)`` (scipy's
-order), joint angles are degrees by name, and a value the stream has as null is an empty
+order), joint angles are degrees by name, and a value the pose does not have (NaN) is an empty
 cell. :class:`PoseTableWriter` flushes every row, like the JSON Lines writer, so a run that
 stops leaves a valid table up to its last whole row.
 """
@@ -11,16 +11,16 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from imageglove.errors import InputError
 from imageglove.hand import DIGITS, JOINT_NAMES
-from imageglove.io.posestream import PoseStream, stream_from_records
+from imageglove.pose import HandPose
 
 
 def _digit_columns(name: str) -> list[str]:
@@ -54,7 +54,7 @@ COLUMNS: tuple[str, ...] = (
 )
 
 
-def _num(x: Any, digits: int) -> str:
+def _num(x: float | None, digits: int) -> str:
     if x is None:
         return ""
     v = float(x)
@@ -63,37 +63,33 @@ def _num(x: Any, digits: int) -> str:
     return repr(round(v, digits) + 0.0)  # + 0.0 turns -0.0 into 0.0
 
 
-def _row(stream: PoseStream, i: int, source: Any, marker_error_px: Any) -> list[str]:
-    T = stream.T_camera_palm[i]
-    if np.all(np.isfinite(T)):
+def pose_row(pose: HandPose) -> list[str]:
+    """One frame's cells, in :data:`COLUMNS` order."""
+    T = pose.T_camera_palm
+    if T is not None:
         # canonical: w >= 0, so equal rotations give equal cells
         quat_xyzw = Rotation.from_matrix(T[:3, :3]).as_quat(canonical=True)
         palm = [_num(v, 4) for v in T[:3, 3]] + [_num(v, 8) for v in quat_xyzw]
     else:
         palm = [""] * 7
+    source = pose.palm.source
     row = [
-        str(int(stream.frames[i])),
-        _num(stream.timestamps_s[i], 6),
-        str(stream.palm_status[i]),
-        "" if source is None else str(source),
-        _num(marker_error_px, 4),
+        str(pose.frame_index),
+        _num(pose.timestamp_s, 6),
+        pose.palm.status.value,
+        "" if source is None else source.value,
+        _num(pose.palm.marker_error_px, 4),
         *palm,
     ]
-    deg = np.degrees(stream.angles_rad[i])
-    for k in range(len(DIGITS)):
+    for d in pose.digits:
         row += [
-            str(stream.digit_status[i, k]),
-            _num(stream.confidence[i, k], 4),
-            *(_num(v, 3) for v in stream.tips_px[i, k]),
-            *(_num(v, 3) for v in stream.tips_camera[i, k]),
-            *(_num(v, 6) for v in deg[k]),
+            d.status.value,
+            _num(d.confidence, 4),
+            *(_num(v, 3) for v in d.tip_px),
+            *(_num(v, 3) for v in d.tip_camera),
+            *(_num(v, 6) for v in np.degrees(d.angles_rad)),
         ]
     return row
-
-
-def _palm_extras(rec: Mapping[str, Any]) -> tuple[Any, Any]:
-    palm = rec.get("palm", {})
-    return palm.get("source"), palm.get("marker_error_px")
 
 
 def _open(path: str | Path) -> IO[str]:
@@ -104,7 +100,7 @@ def _open(path: str | Path) -> IO[str]:
 
 
 class PoseTableWriter:
-    """Writes the header, then one row per pose-stream record, each flushed as written."""
+    """Writes the header, then one row per pose, each flushed as written."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -114,11 +110,9 @@ class PoseTableWriter:
         self._file.flush()
         self.rows_written = 0
 
-    def write(self, record: Mapping[str, Any]) -> None:
-        """Append one frame (a pose-stream object, docs/formats.md); raises InputError
-        when it is not one."""
-        stream = stream_from_records([dict(record)])
-        self._csv.writerow(_row(stream, 0, *_palm_extras(record)))
+    def write(self, pose: HandPose) -> None:
+        """Append one frame."""
+        self._csv.writerow(pose_row(pose))
         self._file.flush()
         self.rows_written += 1
 
@@ -132,35 +126,23 @@ class PoseTableWriter:
         self.close()
 
 
-def write_csv(data: PoseStream | Iterable[Mapping[str, Any]], path: str | Path) -> int:
-    """Write a stream as a CSV table; returns the number of rows (frames).
-
-    Parameters
-    ----------
-    data : a :class:`PoseStream`, or pose-stream records (the objects of the JSON lines).
-        Only records carry ``palm.source`` and ``palm.marker_error_px``: from a PoseStream
-        those two columns are empty.
-    path : the ``.csv`` file to (over)write
+def write_csv(poses: Iterable[HandPose], path: str | Path) -> int:
+    """Write poses (``io.posestream.read_poses``, or a tracker's) as a CSV table; returns
+    the number of rows (frames).
 
     Raises
     ------
     InputError
-        A record is not a valid pose-stream object, or the file cannot be written.
+        The file cannot be written (or, from ``read_poses``, the stream has a bad line).
     """
-    if isinstance(data, PoseStream):
-        stream: PoseStream | None = data
-        extras: list[tuple[Any, Any]] = [(None, None)] * len(data)
-    else:
-        records = [dict(r) for r in data]
-        stream = stream_from_records(records) if records else None
-        extras = [_palm_extras(r) for r in records]
+    n = 0
     try:
         with _open(path) as f:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(COLUMNS)
-            if stream is not None:
-                for i, (source, err) in enumerate(extras):
-                    w.writerow(_row(stream, i, source, err))
+            for pose in poses:
+                w.writerow(pose_row(pose))
+                n += 1
     except OSError as exc:
         raise InputError(f"{path}: cannot write the CSV table ({exc.strerror})") from None
-    return len(extras)
+    return n

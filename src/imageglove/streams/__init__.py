@@ -16,24 +16,26 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
+
+from imageglove.pose import HandPose
 
 
 @dataclass(frozen=True)
 class LiveOutput:
     """One frame's result as the sinks see it.
 
-    ``record`` the pose-stream object of this frame (docs/formats.md, "Pose stream"):
-    everything a stream sends is read from it, so a recorded ``poses.jsonl`` replays
-    through the same sinks; ``arrival_s`` ``time.perf_counter()`` when the frame arrived
+    ``pose`` this frame's hand pose: everything a stream sends is made from it, so a
+    recorded ``poses.jsonl`` (``io.posestream.read_poses``) replays through the same sinks;
+    ``arrival_s`` ``time.perf_counter()`` when the frame arrived
     (NaN for a replayed recording); ``image_bgr`` the camera frame (H, W, 3) uint8 BGR, or
     None when there is no image (a replay); ``overlay_bgr`` the frame with the pose drawn
     on it, when the loop made one, else None.
     """
 
-    record: dict[str, Any]
+    pose: HandPose
     arrival_s: float = float("nan")
     image_bgr: np.ndarray | None = None
     overlay_bgr: np.ndarray | None = None

@@ -23,7 +23,7 @@ class PoseFileSink:
         self.stats = SinkStats(f"file {self.path}")
 
     def send(self, out: LiveOutput) -> None:
-        self._writer.write(out.record)
+        self._writer.write(out.pose)
         self.stats.sent_one(out.arrival_s)
 
     def close(self) -> None:

@@ -10,7 +10,7 @@ Three layers, the lower ones shared with ``--vmc`` (:mod:`imageglove.streams.vmc
   buffer is full, the receiver's port is closed, the network is down) is a dropped frame,
   counted, never an exception and never a wait. No receiver at all is normal for UDP;
 - :class:`OscSink`, the ``--osc`` stream: the address space of docs/streams.md, built
-  from the frame's pose-stream record (``LiveOutput.record``) by :func:`osc_messages`.
+  from the frame's pose (``LiveOutput.pose``) by :func:`osc_messages`.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from imageglove.errors import InputError
-from imageglove.hand import DIGITS, JOINT_NAMES
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput, SinkStats
 
 log = logging.getLogger(__name__)
@@ -368,29 +368,31 @@ def palm_pose(
     )
 
 
-def osc_messages(record: dict[str, Any]) -> list[bytes]:
-    """The ``--osc`` messages of one frame, from its pose-stream record, in bundle order:
-    ``frame``, ``palm``, the five digits, ``angles`` (docs/streams.md gives each one)."""
+def osc_messages(pose: HandPose) -> list[bytes]:
+    """The ``--osc`` messages of one frame, in bundle order: ``frame``, ``palm``, the five
+    digits, ``angles`` (docs/streams.md gives each one). Angles go out in degrees, tips in
+    mm in the camera frame; a missing value (NaN) is sent as 0."""
     p = OSC_PREFIX
     msgs = [
-        encode_message(
-            f"{p}/frame", (int(record["frame"]), _finite(record["timestamp_s"])), types="if"
-        )
+        encode_message(f"{p}/frame", (int(pose.frame_index), _finite(pose.timestamp_s)), types="if")
     ]
-    palm = record["palm"]
-    pos, quat = palm_pose(palm["T_camera_palm"])
-    msgs.append(encode_message(f"{p}/palm", (str(palm["status"]), *pos, *quat), types="sfffffff"))
+    pos, quat = palm_pose(pose.T_camera_palm)
+    msgs.append(
+        encode_message(f"{p}/palm", (pose.palm.status.value, *pos, *quat), types="sfffffff")
+    )
     all_angles: list[float] = []
-    for name in DIGITS:
-        d = record["digits"][name]
-        tip = d["tip_camera_mm"] or (0.0, 0.0, 0.0)
-        joints = d["joints_deg"]
-        angles = [_finite(joints[j]) for j in JOINT_NAMES[name]]
+    for d in pose.digits:
+        angles = [_finite(v) for v in np.degrees(d.angles_rad)]
         all_angles += angles
         msgs.append(
             encode_message(
-                f"{p}/{name}",
-                (str(d["status"]), _finite(d["confidence"]), *(_finite(v) for v in tip), *angles),
+                f"{p}/{d.name}",
+                (
+                    d.status.value,
+                    _finite(d.confidence),
+                    *(_finite(v) for v in d.tip_camera),
+                    *angles,
+                ),
                 types="sffffffff",
             )
         )
@@ -429,7 +431,7 @@ class OscSink:
         return self._udp.address
 
     def send(self, out: LiveOutput) -> None:
-        if self._udp.send_bundle(osc_messages(out.record)):
+        if self._udp.send_bundle(osc_messages(out.pose)):
             self.stats.sent_one(out.arrival_s)
         else:
             self.stats.dropped_one()

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from imageglove.glove import GloveProfile
-from imageglove.hand import DIGITS, JOINT_NAMES, Handedness
+from imageglove.hand import DIGITS, Handedness
 from imageglove.streams import LiveOutput, SinkStats
 from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message, quat_xyzw
 
@@ -212,18 +212,6 @@ def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[
     return msgs
 
 
-def record_angles_rad(record: dict[str, Any]) -> np.ndarray:
-    """(5, 4) radians from a pose-stream record's ``joints_deg``; NaN where null."""
-    out = np.full((5, 4), np.nan)
-    for i, name in enumerate(DIGITS):
-        joints = record["digits"][name]["joints_deg"]
-        for k, j in enumerate(JOINT_NAMES[name]):
-            v = joints.get(j)
-            if v is not None:
-                out[i, k] = math.radians(float(v))
-    return out
-
-
 class VmcSink:
     """A :class:`~imageglove.streams.PoseSink` animating a VMC receiver's avatar fingers.
 
@@ -261,7 +249,7 @@ class VmcSink:
         return self._udp.address
 
     def send(self, out: LiveOutput) -> None:
-        angles = record_angles_rad(out.record)
+        angles = out.pose.angles_rad()
         ok = np.all(np.isfinite(angles), axis=1)
         self._angles[ok] = angles[ok]
         msgs = vmc_messages(self.hand, self._angles, time_s=time.perf_counter() - self._t0)

@@ -9,8 +9,9 @@ when its previous send has gone out. A client slower than the camera therefore a
 the newest frame, and the frames it missed are counted in ``stats.dropped``; a client that
 stops reading holds up nobody but itself.
 
-Each message is exactly the frame's pose-stream object (docs/formats.md, "Pose stream"),
-``json.dumps(record)``: a receiver parses it the way it parses a line of ``poses.jsonl``.
+Each message is exactly the frame's pose-stream line (docs/formats.md, "Pose stream"),
+``io.posestream.encode_pose(pose)``, made on the server's thread: a receiver parses it the
+way it parses a line of ``poses.jsonl``.
 
 ``stats.sent`` counts messages (one per client per frame it received) and
 ``stats.latency_ms`` has one sample per message: the frame's arrival to the moment the
@@ -24,11 +25,12 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
-import json
 import threading
 from typing import Any
 
 from imageglove.errors import InputError
+from imageglove.io.posestream import encode_pose
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput, SinkStats
 
 #: Seconds the clients' closing handshakes may take in close() before their connections
@@ -70,7 +72,7 @@ class WebSocketSink:
         self.host = host
         self.stats = SinkStats("ws")
         self._clients: set[_Client] = set()
-        self._pending: tuple[dict[str, Any], float] | None = None
+        self._pending: tuple[HandPose, float] | None = None
         self._pending_lock = threading.Lock()
         self._wake_scheduled = False
         self._closed = False
@@ -119,7 +121,7 @@ class WebSocketSink:
             if self._pending is not None and self._clients:
                 # the loop has not even picked up the previous frame: every client misses it
                 self.stats.dropped_one(len(self._clients))
-            self._pending = (out.record, out.arrival_s)
+            self._pending = (out.pose, out.arrival_s)
             if self._wake_scheduled:
                 return
             self._wake_scheduled = True
@@ -178,8 +180,8 @@ class WebSocketSink:
             self._wake_scheduled = False
         if item is None or not self._clients:
             return
-        record, arrival_s = item
-        message = json.dumps(record)
+        pose, arrival_s = item
+        message = encode_pose(pose)
         for client in self._clients:
             if client.slot is not None:
                 self.stats.dropped_one()

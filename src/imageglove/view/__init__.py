@@ -12,7 +12,7 @@ from imageglove.view.server import (
     Replay,
     ViewControls,
     frame_event,
-    load_records,
+    load_poses,
     open_replay,
     scene_config,
 )
@@ -22,7 +22,7 @@ __all__ = [
     "Replay",
     "ViewControls",
     "frame_event",
-    "load_records",
+    "load_poses",
     "open_replay",
     "scene_config",
 ]

@@ -43,8 +43,9 @@ import numpy as np
 from imageglove.camera import CameraModel
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
-from imageglove.hand import DIGITS, JOINT_NAMES
-from imageglove.io.posestream import iter_records, read_pose_stream
+from imageglove.hand import JOINT_NAMES
+from imageglove.io.posestream import read_poses
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput, PoseSink, SinkStats
 
 #: Skin colour of the 3D hand (the renderer's, ``synth.render.SKIN_RGB``).
@@ -170,8 +171,12 @@ def _finite_or_none(x: float, digits: int) -> float | None:
     return round(float(x), digits) if math.isfinite(x) else None
 
 
+def _rounded_or_none(a: np.ndarray, digits: int) -> list | None:
+    return np.round(a, digits).tolist() if np.all(np.isfinite(a)) else None
+
+
 def frame_event(
-    record: dict[str, Any],
+    pose: HandPose,
     glove: GloveProfile,
     *,
     seq: int,
@@ -180,12 +185,13 @@ def frame_event(
     image: bool = False,
     replay: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """One frame as the page's event: what it draws and lists.
+    """One frame as the page's event (a JSON object): what it draws and lists.
 
     Parameters
     ----------
-    record : the frame's pose-stream object (docs/formats.md)
-    glove : the glove whose hand model turns the record's angles into joint positions
+    pose : the frame's hand pose; its joints (``DigitPose.joints_palm``) are drawn as they
+        are, not recomputed
+    glove : the glove (the digits' radii and the wrist)
     seq : this view's frame counter (1, 2, ...)
     fps : frames per second the view received over the last second
     latency_ms : recent arrival-to-sent latency of this view, milliseconds
@@ -196,44 +202,37 @@ def frame_event(
     -------
     dict with ``seq``, ``frame``, ``timestamp_s``; ``palm``: ``status``,
     ``T_camera_palm`` (4x4 mm or None); ``wrist_palm_mm``; ``digits``: per digit
-    (``DIGITS`` order) ``name``, ``status``, ``confidence``, ``joints_deg`` (by name),
-    ``radius_mm``, ``cap_radius_mm`` and ``joints_palm_mm`` ((4, 3) palm frame, mm:
-    joint 1, joint 2, joint 3, tip, from ``HandModel.joint_points_palm``; None when an
-    angle is missing); ``fps``, ``latency_ms`` (None when unknown), ``image``, ``replay``.
+    (``DIGITS`` order) ``name``, ``status``, ``confidence``, ``joints_deg`` (by name, None
+    where not a number), ``radius_mm``, ``cap_radius_mm`` and ``joints_palm_mm`` ((4, 3)
+    palm frame, mm: joint 1, joint 2, joint 3, tip; None when the pose does not know
+    them); ``fps``, ``latency_ms`` (None when unknown), ``image``, ``replay``.
     """
-    angles = np.full((5, 4), np.nan)
-    rec_digits = record.get("digits", {})
-    for i, name in enumerate(DIGITS):
-        joints = rec_digits.get(name, {}).get("joints_deg", {})
-        for k, j in enumerate(JOINT_NAMES[name]):
-            v = joints.get(j)
-            if isinstance(v, (int, float)):
-                angles[i, k] = math.radians(v)
-    ok = np.all(np.isfinite(angles), axis=1)
-    points = glove.hand.joint_points_palm(np.where(np.isfinite(angles), angles, 0.0))
     digits = []
-    for i, d in enumerate(glove.hand.digits):
-        rd = rec_digits.get(d.name, {})
+    for d, model in zip(pose.digits, glove.hand.digits, strict=True):
+        deg = np.degrees(d.angles_rad)
         digits.append(
             {
                 "name": d.name,
-                "status": rd.get("status", "lost"),
-                "confidence": rd.get("confidence", 0.0),
+                "status": d.status.value,
+                "confidence": d.confidence,
                 "joints_deg": {
-                    j: (None if math.isnan(angles[i, k]) else round(math.degrees(angles[i, k]), 3))
-                    for k, j in enumerate(JOINT_NAMES[d.name])
+                    j: _finite_or_none(float(v), 3)
+                    for j, v in zip(JOINT_NAMES[d.name], deg, strict=True)
                 },
-                "radius_mm": round(float(d.radius_mm), 3),
-                "cap_radius_mm": round(float(d.cap_radius_mm), 3),
-                "joints_palm_mm": np.round(points[i], 3).tolist() if ok[i] else None,
+                "radius_mm": round(float(model.radius_mm), 3),
+                "cap_radius_mm": round(float(model.cap_radius_mm), 3),
+                "joints_palm_mm": _rounded_or_none(d.joints_palm, 3),
             }
         )
-    palm = record.get("palm", {})
+    T = pose.T_camera_palm
     return {
         "seq": int(seq),
-        "frame": record.get("frame"),
-        "timestamp_s": record.get("timestamp_s"),
-        "palm": {"status": palm.get("status", "lost"), "T_camera_palm": palm.get("T_camera_palm")},
+        "frame": pose.frame_index,
+        "timestamp_s": pose.timestamp_s,
+        "palm": {
+            "status": pose.palm.status.value,
+            "T_camera_palm": None if T is None else _rounded_or_none(T, 7),
+        },
         "wrist_palm_mm": [round(float(v), 3) for v in glove.wrist_palm_mm],
         "digits": digits,
         "fps": _finite_or_none(fps, 2),
@@ -261,7 +260,7 @@ class ViewControls(Protocol):
 @dataclass(frozen=True)
 class _Frame:
     seq: int
-    record: dict[str, Any]
+    pose: HandPose
     arrival_s: float
     image_bgr: np.ndarray | None
     fps: float
@@ -415,7 +414,7 @@ class LiveView:
                         self.video_stats.dropped_one()
                 elif sub.taken < seq - 1:
                     self.stats.dropped_one()
-            frame = _Frame(seq, out.record, out.arrival_s, image, fps)
+            frame = _Frame(seq, out.pose, out.arrival_s, image, fps)
             self._latest = frame
             if image is not None:
                 self._latest_video = frame
@@ -495,7 +494,7 @@ class LiveView:
             latency = float(np.median(recent)) if recent else math.nan
             controls = self._controls
             event = frame_event(
-                frame.record,
+                frame.pose,
                 self.glove,
                 seq=frame.seq,
                 fps=frame.fps,
@@ -692,10 +691,10 @@ class _Handler(BaseHTTPRequestHandler):
 # --------------------------------------------------------------------------- replay
 
 
-def load_records(path: str | Path) -> list[dict[str, Any]]:
-    """A recorded pose stream's objects, validated (``InputError`` says which line is bad)."""
-    read_pose_stream(path)  # validates every line, naming the file and line of a bad one
-    return [rec for _, rec in iter_records(path)]
+def load_poses(path: str | Path, glove: GloveProfile) -> list[HandPose]:
+    """A recorded pose stream's poses (``InputError`` says which line is bad); a version-1
+    file's joints are recomputed with the glove's hand model."""
+    return list(read_poses(path, hand=glove.hand))
 
 
 def _frame_intervals(timestamps_s: np.ndarray) -> np.ndarray:
@@ -712,40 +711,38 @@ def _frame_intervals(timestamps_s: np.ndarray) -> np.ndarray:
 
 
 class Replay:
-    """Plays recorded pose-stream objects into a sink at their timestamps, on a thread.
+    """Plays recorded poses into a sink at their timestamps, on a thread.
 
     Parameters
     ----------
-    records : the pose-stream objects in order (``load_records``)
+    poses : the poses in order (``load_poses``)
     sink : where each frame goes (a :class:`LiveView`, or any ``PoseSink``)
     loop : start again from the first frame after the last
     speed : playback rate (2.0 plays twice as fast)
 
-    The frames are sent as ``LiveOutput(record)``: no arrival time, no image. ``play``,
+    The frames are sent as ``LiveOutput(pose)``: no arrival time, no image. ``play``,
     ``pause`` and ``seek`` may be called from any thread (the page calls them through
     ``/control`` when :meth:`LiveView.attach_controls` was given this replay).
     """
 
     def __init__(
         self,
-        records: Sequence[dict[str, Any]],
+        poses: Sequence[HandPose],
         sink: PoseSink,
         *,
         loop: bool = True,
         speed: float = 1.0,
     ) -> None:
-        if not records:
+        if not poses:
             raise InputError("nothing to replay: no frames")
         if not (math.isfinite(speed) and speed > 0):
             raise InputError(f"replay speed must be a positive number, got {speed}")
-        self.records = list(records)
+        self.poses = list(poses)
         self.sink = sink
         self.loop = loop
         self.speed = float(speed)
         self.frames_sent = 0
-        self._intervals = _frame_intervals(
-            np.array([float(r.get("timestamp_s", math.nan)) for r in self.records])
-        )
+        self._intervals = _frame_intervals(np.array([p.timestamp_s for p in self.poses]))
         self._cond = threading.Condition()
         self._position = 0  # the next frame to send
         self._shown = 0  # the last frame sent
@@ -757,9 +754,15 @@ class Replay:
 
     @classmethod
     def from_file(
-        cls, path: str | Path, sink: PoseSink, *, loop: bool = True, speed: float = 1.0
+        cls,
+        path: str | Path,
+        sink: PoseSink,
+        *,
+        glove: GloveProfile,
+        loop: bool = True,
+        speed: float = 1.0,
     ) -> Replay:
-        return cls(load_records(path), sink, loop=loop, speed=speed)
+        return cls(load_poses(path, glove), sink, loop=loop, speed=speed)
 
     def start(self) -> Replay:
         self._thread.start()
@@ -779,7 +782,7 @@ class Replay:
         """Jump to a point of the recording, 0 (first frame) to 1 (last)."""
         if not math.isfinite(fraction):
             raise ValueError("seek fraction must be a number")
-        n = len(self.records)
+        n = len(self.poses)
         with self._cond:
             self._position = self._shown = int(round(min(max(fraction, 0.0), 1.0) * (n - 1)))
             self._seeked = True
@@ -788,7 +791,7 @@ class Replay:
     def state(self) -> dict[str, Any]:
         """``position`` (index of the frame last sent), ``frames``, ``playing``."""
         with self._cond:
-            return {"position": self._shown, "frames": len(self.records), "playing": self._playing}
+            return {"position": self._shown, "frames": len(self.poses), "playing": self._playing}
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until the replay ends (never, when looping, until :meth:`close`); True when
@@ -811,7 +814,7 @@ class Replay:
         self.close()
 
     def _run(self) -> None:
-        n = len(self.records)
+        n = len(self.poses)
         due = time.monotonic()
         try:
             while True:
@@ -823,11 +826,11 @@ class Replay:
                     seeked, self._seeked = self._seeked, False
                     playing = self._playing
                     i = self._shown = self._position
-                    record = self.records[i]
+                    pose = self.poses[i]
                     self._position = i + 1
                     if self._position == n and self.loop:
                         self._position = 0
-                self.sink.send(LiveOutput(record))
+                self.sink.send(LiveOutput(pose))
                 self.frames_sent += 1
                 if self._position == n:  # not looping: done
                     return
@@ -861,7 +864,7 @@ def open_replay(
     """``imageglove view poses.jsonl``: a :class:`LiveView` and a started :class:`Replay` of
     the recording into it, with the page's play/pause/seek wired to the replay. Close the
     replay, then the view."""
-    records = load_records(path)
+    poses = load_poses(path, glove)
     view = LiveView(
         glove=glove,
         camera=camera,
@@ -871,7 +874,7 @@ def open_replay(
         port_option=port_option,
     )
     try:
-        player = Replay(records, view, loop=loop, speed=speed)
+        player = Replay(poses, view, loop=loop, speed=speed)
     except BaseException:
         view.close()
         raise
