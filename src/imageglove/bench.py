@@ -9,7 +9,7 @@ scored one at a time, so memory holds one sequence's frames, not the whole bench
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any
@@ -29,6 +29,11 @@ from imageglove.synth.motions import THESIS_EXPERIMENTS, Motion, MotionName, mak
 from imageglove.synth.render import FrameTruth, GloveRenderer, SceneOptions
 
 EXPERIMENTS: tuple[str, ...] = tuple(m.value for m in THESIS_EXPERIMENTS)
+#: One ``evaluation.score`` result: metric name to value.
+Metrics = dict[str, float]
+#: A method's summary in the report: its metrics and, under ``conditions``, each
+#: condition's ``Metrics``.
+MethodSummary = dict[str, float | dict[str, Metrics]]
 #: Frame rate of every rendered sequence, Hz.
 FPS = 30.0
 #: Prefix of the conditions made from recorded motions (``synth/mocap.py``).
@@ -653,7 +658,7 @@ def run_bench(
 
     # group -> method -> (estimated poses, truth)
     streams: dict[str, dict[str, tuple[list[HandPose], list[TruthFrame]]]] = {}
-    per_exp: dict[str, dict[str, Any]] = {}
+    per_exp: dict[str, dict[str, Metrics]] = {}
     first = 0
     threads = cv2.getNumThreads()
     trackers = {m: Tracker(camera, glove, options=TrackerOptions(method=m)) for m in config.methods}
@@ -716,14 +721,14 @@ def run_bench(
             cv2.setNumThreads(threads)
         first += len(seq.images)
 
-    summary: dict[str, Any] = {}
+    summary: dict[str, MethodSummary] = {}
     for method in config.methods:
         m = method.value
-        s: dict[str, Any] = _score_pool(streams, ["experiments"], m)
+        s: MethodSummary = dict(_score_pool(streams, ["experiments"], m))
         occlusion = _score_pool(streams, ["experiments", "occluded"], m)
         for key in OCCLUSION_KEYS:
             s[key] = occlusion.get(key, math.nan)
-        conditions = {}
+        conditions: dict[str, Metrics] = {}
         for group in descriptions:
             c = _score_pool(streams, [group], m)
             conditions[group] = {k: c.get(k, math.nan) for k in CONDITION_KEYS}
@@ -755,7 +760,7 @@ def _score_pool(
     streams: dict[str, dict[str, tuple[list[HandPose], list[TruthFrame]]]],
     groups: Sequence[str],
     method: str,
-) -> dict[str, float]:
+) -> Metrics:
     """``score`` of the named groups' sequences pooled (an empty dict if none ran)."""
     est: list[HandPose] = []
     truth: list[TruthFrame] = []
@@ -768,7 +773,9 @@ def _score_pool(
     return score(PoseStream.from_poses(est), PoseStream.from_truth(truth))
 
 
-def summary_columns(report: dict[str, Any], methods: Sequence[str]) -> dict[str, dict]:
+def summary_columns(
+    report: Mapping[str, Any], methods: Sequence[str]
+) -> dict[str, Mapping[str, Any]]:
     """Table columns: each method overall, then per experiment."""
     cols = {f"{m}": report["summary"][m] for m in methods}
     for name, by_method in report["experiments"].items():
@@ -778,10 +785,10 @@ def summary_columns(report: dict[str, Any], methods: Sequence[str]) -> dict[str,
 
 
 def condition_rows(
-    report: dict[str, Any], methods: Sequence[str]
-) -> dict[str, dict[str, dict[str, Any]]]:
+    report: Mapping[str, Any], methods: Sequence[str]
+) -> dict[str, dict[str, Mapping[str, Any]]]:
     """``{condition: {method: metrics}}`` for ``evaluation.format_conditions_table``."""
-    rows: dict[str, dict[str, dict[str, Any]]] = {}
+    rows: dict[str, dict[str, Mapping[str, Any]]] = {}
     for m in methods:
         for name, metrics in report["summary"][m].get("conditions", {}).items():
             rows.setdefault(name, {})[m] = metrics

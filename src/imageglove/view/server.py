@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypedDict
 
 import numpy as np
 
@@ -183,7 +183,7 @@ def frame_event(
     fps: float = math.nan,
     latency_ms: float = math.nan,
     image: bool = False,
-    replay: dict[str, Any] | None = None,
+    replay: ReplayState | None = None,
 ) -> dict[str, Any]:
     """One frame as the page's event (a JSON object): what it draws and lists.
 
@@ -245,6 +245,15 @@ def frame_event(
 # --------------------------------------------------------------------------- the sink
 
 
+class ReplayState(TypedDict):
+    """Where a replay is: ``position`` the index of the frame last sent, ``frames`` how
+    many the recording has, ``playing`` whether it plays."""
+
+    position: int
+    frames: int
+    playing: bool
+
+
 class ViewControls(Protocol):
     """What the page's play/pause/seek buttons drive (a :class:`Replay`)."""
 
@@ -254,7 +263,7 @@ class ViewControls(Protocol):
 
     def seek(self, fraction: float) -> None: ...
 
-    def state(self) -> dict[str, Any]: ...
+    def state(self) -> ReplayState: ...
 
 
 @dataclass(frozen=True)
@@ -788,7 +797,7 @@ class Replay:
             self._seeked = True
             self._cond.notify_all()
 
-    def state(self) -> dict[str, Any]:
+    def state(self) -> ReplayState:
         """``position`` (index of the frame last sent), ``frames``, ``playing``."""
         with self._cond:
             return {"position": self._shown, "frames": len(self.poses), "playing": self._playing}
