@@ -37,7 +37,6 @@ from imageglove.streams.osc import (
     osc_string,
     pack_bundles,
     parse_host_port,
-    quat_xyzw,
 )
 
 TIMEOUT_S = 5.0
@@ -247,24 +246,6 @@ def test_pack_bundles_splits_in_order_within_the_limit() -> None:
     assert len(pack_bundles(msgs, max_bytes=65507)) == 1
     with pytest.raises(ValueError, match="cannot fit"):
         pack_bundles([encode_message("/big", [0.0] * 200)], max_bytes=400)
-
-
-def test_quat_xyzw_matches_scipy_including_half_turns(rng: np.random.Generator) -> None:
-    rots = Rotation.concatenate(
-        [
-            Rotation.from_quat(rng.normal(size=(2000, 4))),
-            Rotation.from_rotvec(np.pi * np.eye(3)),  # half turns: w = 0
-            Rotation.from_rotvec((np.pi - 1e-9) * np.eye(3)),
-            Rotation.identity(),
-        ]
-    )
-    want = rots.as_quat()
-    want[want[:, 3] < 0] *= -1
-    got = quat_xyzw(rots.as_matrix())
-    assert np.all(got[:, 3] >= 0)
-    err = np.minimum(np.abs(got - want).max(1), np.abs(got + want).max(1))  # ±q when w = 0
-    assert err.max() < 1e-12
-    assert quat_xyzw(np.eye(3)).shape == (4,)
 
 
 # --------------------------------------------------------------------------- addresses

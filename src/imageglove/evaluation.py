@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from imageglove.errors import InputError
+from imageglove.geometry import rotation_angle_rad
 from imageglove.hand import DIGITS
 from imageglove.io.posestream import PoseStream
 
@@ -55,17 +56,8 @@ def _stats(values: np.ndarray, prefix: str) -> dict[str, float]:
 
 
 def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """Angle of ``R_aᵀ R_b`` in degrees, for stacks (N, 3, 3).
-
-    ``atan2(|axis·sin|, cos)`` rather than ``arccos`` of the trace: arccos loses all
-    precision near zero, and rounding in a file can push the trace past 3.
-    """
-    M = np.einsum("nji,njk->nik", R_a, R_b)
-    c = (np.trace(M, axis1=1, axis2=2) - 1.0) / 2.0
-    v = np.stack(
-        [M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1
-    )
-    return np.degrees(np.arctan2(np.linalg.norm(v, axis=1) / 2.0, c))
+    """Angle of ``R_aᵀ R_b`` in degrees, for stacks (N, 3, 3) (``geometry.rotation_angle_rad``)."""
+    return np.degrees(rotation_angle_rad(R_a, R_b))
 
 
 def _truth_field(truth: PoseStream, key: str, shape: tuple[int, ...], fill: float) -> np.ndarray:

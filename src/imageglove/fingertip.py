@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from imageglove.geometry import ray_in_frame
 from imageglove.hand import DigitModel
 
 
@@ -79,7 +80,8 @@ class RayHit:
 
 
 def ray_in_palm(T_camera_palm: np.ndarray, ray_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Camera centre C and unit ray direction e in the palm frame (eq. 4.2).
+    """Camera centre C and unit ray direction e in the palm frame (eq. 4.2;
+    ``geometry.ray_in_frame``).
 
     Parameters
     ----------
@@ -91,9 +93,7 @@ def ray_in_palm(T_camera_palm: np.ndarray, ray_camera: np.ndarray) -> tuple[np.n
     C : (3,) mm, palm frame
     e : (3,) or (N, 3) unit, palm frame
     """
-    R = T_camera_palm[:3, :3]
-    t = T_camera_palm[:3, 3]
-    return -R.T @ t, ray_camera @ R  # row vectors: e @ R is R.T @ e
+    return ray_in_frame(T_camera_palm, ray_camera)
 
 
 def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory) -> RayHit:

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from imageglove.errors import InputError
+from imageglove.geometry import quat_xyzw_from_matrix
 from imageglove.hand import DIGITS, JOINT_NAMES
 from imageglove.streams import LiveOutput, SinkStats
 
@@ -311,45 +312,6 @@ def _finite(x: Any) -> float:
     return v if math.isfinite(v) else 0.0
 
 
-def quat_xyzw(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions (x, y, z, w), ``w >= 0``, of rotation matrices.
-
-    Parameters
-    ----------
-    R : (..., 3, 3) rotation matrices (near-orthonormal is fine: the result is normalised)
-
-    Returns
-    -------
-    (..., 4) float64, scalar last (scipy's and Unity's order)
-    """
-    m = np.asarray(R, dtype=np.float64)
-    shape = m.shape[:-2]
-    m = m.reshape(-1, 3, 3)
-    r00, r01, r02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
-    r10, r11, r12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
-    r20, r21, r22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
-    tr = r00 + r11 + r22
-    # 4·q_i² for i = x, y, z, w; divide by the largest one's root for accuracy (Shepperd)
-    d = np.stack([1 + 2 * r00 - tr, 1 + 2 * r11 - tr, 1 + 2 * r22 - tr, 1 + tr], axis=-1)
-    k = np.argmax(d, axis=-1)
-    two_q = np.sqrt(np.maximum(d[np.arange(k.size), k], 1e-300))  # 2·|q_k|
-    a, b, c = r21 - r12, r02 - r20, r10 - r01  # 4·w·(x, y, z)
-    e, f, g = r01 + r10, r02 + r20, r12 + r21  # 4·(xy, xz, yz)
-    cand = np.stack(
-        [
-            np.stack([two_q * two_q, e, f, a], -1),  # scaled by 4x: (4x², 4xy, 4xz, 4xw)
-            np.stack([e, two_q * two_q, g, b], -1),
-            np.stack([f, g, two_q * two_q, c], -1),
-            np.stack([a, b, c, two_q * two_q], -1),
-        ],
-        axis=1,
-    )
-    q = cand[np.arange(k.size), k]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    return q.reshape(shape + (4,))
-
-
 def palm_pose(
     T_camera_palm: Any,
 ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
@@ -360,7 +322,7 @@ def palm_pose(
     T = np.asarray(T_camera_palm, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)
-    q = quat_xyzw(T[:3, :3])
+    q = quat_xyzw_from_matrix(T[:3, :3])
     t = T[:3, 3]
     return (
         (float(t[0]), float(t[1]), float(t[2])),

@@ -36,10 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from imageglove.geometry import quat_xyzw_from_matrix
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS, JOINT_NAMES, Handedness
 from imageglove.streams import LiveOutput, SinkStats
-from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message, quat_xyzw
+from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message
 
 #: The VMC protocol's usual receiving port (Marionettes, VSeeFace's receiver).
 VMC_PORT = 39539
@@ -197,7 +198,7 @@ def local_rotations_unity(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
 
 def local_quats_xyzw(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
     """(5, 3, 4) the local rotations as unit quaternions x y z w (Unity's order), w ≥ 0."""
-    return quat_xyzw(local_rotations_unity(vh, angles_rad))
+    return quat_xyzw_from_matrix(local_rotations_unity(vh, angles_rad))
 
 
 def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[bytes]:
