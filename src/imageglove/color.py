@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Literal
 import cv2
 import numpy as np
 
+from imageglove.colorspace import hsv_from_rgb, hue_distance_deg
 from imageglove.errors import InputError
 
 if TYPE_CHECKING:
@@ -162,25 +163,6 @@ def _axis_ratio(mask: np.ndarray) -> float:
     return math.sqrt(max(a + c - root, 0.0) / (a + c + root)) if a + c > 0 else 1.0
 
 
-def _hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Hue (degrees, [0, 360)), saturation and value (0–255) of (..., 3) RGB colours."""
-    c = np.asarray(rgb, dtype=np.float64)
-    r, g, b = c[..., 0], c[..., 1], c[..., 2]
-    v = c.max(axis=-1)
-    chroma = v - c.min(axis=-1)
-    s = np.divide(chroma, v, out=np.zeros_like(v), where=v > 0)
-    safe = np.where(chroma > 0, chroma, 1.0)
-    h = np.where(
-        v == r, (g - b) / safe, np.where(v == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe)
-    )
-    return np.mod(60.0 * h, 360.0), s, v
-
-
-def _hue_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = np.abs(a - b) % 360.0
-    return np.minimum(d, 360.0 - d)
-
-
 def _classify(
     rgb: np.ndarray,
     ref_hue: np.ndarray,
@@ -196,11 +178,11 @@ def _classify(
     ``ref_hue`` is (K,) degrees; ``overexposed_hue`` (K, G) degrees, the references' hues
     when overexposed, apply where ``max(R, G, B) >= clip_value``.
     """
-    h, s, v = _hsv(rgb)
-    d = _hue_distance(h[..., None], ref_hue)
+    h, s, v = hsv_from_rgb(rgb)
+    d = hue_distance_deg(h[..., None], ref_hue)
     clipped = v >= clip_value
     d[clipped] = np.minimum(
-        d[clipped], _hue_distance(h[clipped][:, None, None], overexposed_hue).min(axis=-1)
+        d[clipped], hue_distance_deg(h[clipped][:, None, None], overexposed_hue).min(axis=-1)
     )
     nearest = d.argmin(axis=-1)
     ok = (
@@ -268,7 +250,7 @@ def build_lut(
         raise InputError(f"min_saturation must be in (0, 1], got {min_saturation}")
     if not 0.0 <= min_value <= 255.0:
         raise InputError(f"min_value must be in [0, 255], got {min_value}")
-    ref_hue, ref_sat, ref_val = _hsv(ref)
+    ref_hue, ref_sat, ref_val = hsv_from_rgb(ref)
 
     def reject(k: int, why: str) -> InputError:
         return InputError(
@@ -281,7 +263,7 @@ def build_lut(
     dull = np.flatnonzero((ref_sat < min_saturation) | (ref_val < min_value))
     if dull.size:
         raise reject(int(dull[0]), "is too grey or too dark for a cap")
-    gap = _hue_distance(ref_hue[:, None], ref_hue[None, :]) + np.diag(np.full(len(ref), 360.0))
+    gap = hue_distance_deg(ref_hue[:, None], ref_hue[None, :]) + np.diag(np.full(len(ref), 360.0))
     i, j = np.unravel_index(np.argmin(gap), gap.shape)
     if gap[i, j] <= 2.0 * hue_tol_deg:
         raise InputError(
@@ -292,7 +274,7 @@ def build_lut(
     n = 1 << int(bits)
     centre = (np.arange(n) + 0.5) * (256.0 / n) - 0.5  # mean of the 8-bit values a cell holds
     gains = np.linspace(1.0, _MAX_OVEREXPOSURE, 51)
-    overexposed_hue = _hsv(np.minimum(ref[:, None, :] * gains[:, None], 255.0))[0]
+    overexposed_hue = hsv_from_rgb(np.minimum(ref[:, None, :] * gains[:, None], 255.0))[0]
     g, r = np.meshgrid(centre, centre, indexing="ij")
     table = np.empty((n, n, n), np.uint8)
     for plane, b in enumerate(centre):  # one blue plane at a time keeps 8 bits in memory
@@ -615,7 +597,7 @@ def chromaticity(rgb: np.ndarray, space: str) -> np.ndarray:
         total = np.maximum(r + g + b, 1e-6)
         return np.stack([r / total, g / total], axis=-1)
     if space == "hs":
-        h, s, _ = _hsv(c)
+        h, s, _ = hsv_from_rgb(c)
         rad = np.radians(h)
         return np.stack([s * np.cos(rad), s * np.sin(rad)], axis=-1)
     if space == "ab":

@@ -31,6 +31,8 @@ from imageglove.color import (
     label_image,
     lut_for,
 )
+from imageglove.colorspace import hsv_from_rgb, hue_distance_deg
+from imageglove.geometry import apply_inverse_transform, apply_transform, ray_plane_intersection
 from imageglove.glove import THESIS_CAP_COLORS, GloveProfile, MarkerSpec, default_glove
 from imageglove.hand import DIGITS
 from imageglove.io.sources import Frame
@@ -720,7 +722,7 @@ def paper_color_bgr(
     xx, yy = np.meshgrid(g, g)
     ring = np.maximum(np.abs(xx), np.abs(yy)) >= PAPER_RING[0] * s
     p_palm = np.column_stack([xx[ring], yy[ring], np.zeros(int(ring.sum()))])
-    p_cam = p_palm @ pose.R_camera_palm.T + pose.t_camera_palm_mm
+    p_cam = apply_transform(pose.T_camera_palm, p_palm)
     if np.any(p_cam[:, 2] <= 0):
         return None
     uv = np.rint(camera.project(p_cam)).astype(int)
@@ -733,23 +735,6 @@ def paper_color_bgr(
     # A channel clipped on the paper reads low, so the cast is then a lower bound; with all
     # three clipped there is no colour left to read.
     return None if paper.min() >= CLIPPED_LEVEL else paper
-
-
-def _hue_deg(rgb: np.ndarray) -> np.ndarray:
-    """HSV hue (degrees, 0-360) of (K, 3) RGB values."""
-    c = np.asarray(rgb, dtype=np.float64)
-    mx, mn = c.max(axis=1), c.min(axis=1)
-    d = np.where(mx > mn, mx - mn, 1.0)
-    r, g, b = c[:, 0], c[:, 1], c[:, 2]
-    h = np.where(
-        mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0, (r - g) / d + 4.0)
-    )
-    return (60.0 * h) % 360.0
-
-
-def _hue_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = np.abs(np.asarray(a) - np.asarray(b)) % 360.0
-    return np.minimum(d, 360.0 - d)
 
 
 def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check:
@@ -769,7 +754,7 @@ def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check
     ratio = rgb / max(float(rgb.max()), 1e-6)
     ref = glove.cap_colors_rgb.astype(np.float64)
     shifted = np.minimum(ref * gains, 255.0)
-    shifts = _hue_gap(_hue_deg(shifted), _hue_deg(ref))
+    shifts = hue_distance_deg(hsv_from_rgb(shifted)[0], hsv_from_rgb(ref)[0])
     worst = int(np.argmax(shifts))
     measured = {
         "paper_rgb": rgb,
@@ -1022,7 +1007,7 @@ def check_framing(pose: MarkerPose, glove: GloveProfile, camera: CameraModel) ->
         "bottom": float(h - 1 - c[:, 1].max()),
     }
     tips_palm = glove.hand.tips_palm(np.zeros((5, 4)))
-    p = tips_palm @ pose.R_camera_palm.T + pose.t_camera_palm_mm
+    p = apply_transform(pose.T_camera_palm, tips_palm)
     outside: list[str] = []
     sides: list[str] = []
     if np.all(p[:, 2] > 0):
@@ -1108,7 +1093,7 @@ def _near_miss(
     hue = hsv[..., 0].astype(np.float64) * (360.0 / 256.0)
     sat = hsv[..., 1].astype(np.float64) / 255.0
     val = hsv[..., 2].astype(np.float64)
-    gap = _hue_gap(hue, _hue_deg(ref_rgb[None])[:1])
+    gap = hue_distance_deg(hue, hsv_from_rgb(ref_rgb[None])[0][:1])
     free = labels == 0
     kinds = {
         "dark": free
@@ -1296,11 +1281,10 @@ def _palm_plane_points(pose: MarkerPose, pixels: np.ndarray, camera: CameraModel
     if not ok.any():
         return out
     rays = np.atleast_2d(camera.pixel_to_ray(pixels[ok]))
-    n, t = pose.R_camera_palm[:, 2], pose.t_camera_palm_mm
-    denom = rays @ n
-    s = np.divide(float(n @ t), denom, out=np.full(len(denom), np.nan), where=np.abs(denom) > 1e-6)
-    p_cam = rays * s[:, None]
-    out[ok] = (p_cam - t) @ pose.R_camera_palm
+    p_cam = ray_plane_intersection(
+        np.zeros(3), rays, pose.t_camera_palm_mm, pose.R_camera_palm[:, 2]
+    )
+    out[ok] = apply_inverse_transform(pose.T_camera_palm, p_cam)
     return out
 
 

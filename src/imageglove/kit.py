@@ -23,7 +23,6 @@ Sizes as printed:
 
 from __future__ import annotations
 
-import colorsys
 import io
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
@@ -37,6 +36,7 @@ from fpdf.drawing import DeviceRGB
 from fpdf.enums import PathPaintRule
 
 from imageglove.calibrate.board import CalibrationBoard
+from imageglove.colorspace import hsv_from_rgb, hue_distance_deg
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
@@ -411,12 +411,6 @@ def _scale_block(ts: _Typesetter, width: float) -> _Block:
     return _Block(w, max(sq + 2 * HAIRLINE_MM, bottom), tuple(shapes), "the scale check")
 
 
-def _hsv_deg(rgb: np.ndarray) -> tuple[float, float, float]:
-    r, g, b = (float(c) / 255.0 for c in rgb)
-    h, s, v = colorsys.rgb_to_hsv(r, g, b)
-    return 360.0 * h, s, 255.0 * v
-
-
 def cap_color_warnings(cap_colors_rgb: np.ndarray) -> list[str]:
     """What the kit's advice would flag in a profile's cap colours (``DIGITS`` order).
 
@@ -425,7 +419,8 @@ def cap_color_warnings(cap_colors_rgb: np.ndarray) -> list[str]:
     pairs of caps less than 30 degrees apart in hue (the LUT's default classes overlap).
     """
     c = np.asarray(cap_colors_rgb)
-    hsv = [_hsv_deg(rgb) for rgb in c]
+    hue, sat, val = hsv_from_rgb(c)
+    hsv = list(zip(hue.tolist(), sat.tolist(), val.tolist(), strict=True))
     out = []
     for name, (h, s, v) in zip(DIGITS, hsv, strict=True):
         if s < 0.45 or v < 50:
@@ -436,8 +431,7 @@ def cap_color_warnings(cap_colors_rgb: np.ndarray) -> list[str]:
             out.append(f"the {name} cap's hue ({h:.0f} deg) is among skin, orange and brown")
     for i in range(len(hsv)):
         for j in range(i + 1, len(hsv)):
-            d = abs(hsv[i][0] - hsv[j][0]) % 360.0
-            d = min(d, 360.0 - d)
+            d = float(hue_distance_deg(hue[i], hue[j]))
             if d < 30.0 and min(hsv[i][1], hsv[j][1]) >= 0.45:
                 out.append(
                     f"the {DIGITS[i]} and {DIGITS[j]} caps are only {d:.0f} deg apart in hue"

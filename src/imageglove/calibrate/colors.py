@@ -39,10 +39,15 @@ from imageglove.color import (
     ColorGaussian,
     ColorLUT,
     ColorModel,
-    _hsv,
-    _hue_distance,
     chromaticity,
     lut_from_model,
+)
+from imageglove.colorspace import (
+    circular_mean_hue_deg,
+    hsv_from_rgb,
+    hue_distance_deg,
+    linear_to_srgb,
+    srgb_to_linear,
 )
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
@@ -150,14 +155,13 @@ class ColorCalibration:
 
 
 def _to_linear(rgb: np.ndarray) -> np.ndarray:
-    c = np.asarray(rgb, dtype=np.float64) / 255.0
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    """(..., 3) linear light, 0–1, of 8-bit sRGB colours (0–255)."""
+    return srgb_to_linear(np.asarray(rgb, dtype=np.float64) / 255.0)
 
 
 def _to_srgb(linear: np.ndarray) -> np.ndarray:
-    c = np.clip(linear, 0.0, 1.0)
-    s = np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1.0 / 2.4) - 0.055)
-    return s * 255.0
+    """(..., 3) 8-bit sRGB values (0–255 floats) of linear light, clipped to 0–1 first."""
+    return linear_to_srgb(np.clip(linear, 0.0, 1.0)) * 255.0
 
 
 def apply_gains(rgb: np.ndarray, gains_rgb: np.ndarray) -> np.ndarray:
@@ -226,15 +230,15 @@ def find_caps(
         Every saturated, bright pixel (dilated by two pixels): not background samples.
     """
     balanced = apply_gains(box_rgb, gains_rgb)
-    h, s, v = _hsv(balanced)
-    ref_h = _hsv(np.asarray(reference_rgb, dtype=np.float64))[0]
-    d = _hue_distance(h[..., None], ref_h)
+    h, s, v = hsv_from_rgb(balanced)
+    ref_h = hsv_from_rgb(np.asarray(reference_rgb, dtype=np.float64))[0]
+    d = hue_distance_deg(h[..., None], ref_h)
     # caps of (nearly) one hue share a label: noise would split their pixels between
     # them; the assignment below tells them apart as separate regions
     group = np.arange(len(ref_h))
     for i in range(len(ref_h)):
         for j in range(i):
-            if _hue_distance(ref_h[i], ref_h[j]) < SAME_HUE_DEG:
+            if hue_distance_deg(ref_h[i], ref_h[j]) < SAME_HUE_DEG:
                 group[group == group[i]] = group[j]
     nearest = group[d.argmin(axis=-1)]
     candidate = (s >= CANDIDATE_MIN_SATURATION) & (v >= CANDIDATE_MIN_VALUE)
@@ -249,13 +253,11 @@ def find_caps(
             if area < MIN_REGION_PX:
                 continue
             m = cc == i
-            hr = np.radians(h[m])
-            mean_h = math.degrees(math.atan2(np.sin(hr).mean(), np.cos(hr).mean())) % 360.0
-            regions.append((m, mean_h, area))
+            regions.append((m, circular_mean_hue_deg(h[m]), area))
     K = len(reference_rgb)
     caps = np.zeros((K,) + box_rgb.shape[:2], dtype=bool)
     if regions:
-        hue_err = _hue_distance(np.array([r[1] for r in regions])[:, None], ref_h[None, :])
+        hue_err = hue_distance_deg(np.array([r[1] for r in regions])[:, None], ref_h[None, :])
         areas = np.array([r[2] for r in regions], dtype=np.float64)
         # hue decides; between regions of one hue (two caps alike) the larger wins
         cost = hue_err / MAX_HUE_ERROR_DEG - 0.5 * (areas / areas.max())[:, None]

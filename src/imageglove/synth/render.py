@@ -46,7 +46,9 @@ import cv2
 import numpy as np
 
 from imageglove.camera import CameraModel
+from imageglove.colorspace import hue_distance_deg, linear_to_srgb, srgb_to_linear
 from imageglove.errors import InputError
+from imageglove.geometry import apply_transform, is_rigid_transform
 from imageglove.glove import GloveProfile
 
 # Surface ids in the id buffer (uint8).
@@ -366,11 +368,6 @@ class _Primitives:
     sphere_ids: np.ndarray  # (M,) uint8
 
 
-def _transform(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Points (..., 3) mapped by the 4×4 transform ``T``."""
-    return points @ T[:3, :3].T + T[:3, 3]
-
-
 def _hand_primitives(
     glove: GloveProfile,
     palm: _PalmGeometry,
@@ -416,11 +413,11 @@ def _hand_primitives(
     sph_r.append(np.array([d.cap_radius_mm for d in glove.hand.digits]))
     sph_id.append(_CAP0 + np.arange(len(glove.hand.digits)))
     return _Primitives(
-        cylinders=_transform(T_camera_palm, np.concatenate(cyl)),
+        cylinders=apply_transform(T_camera_palm, np.concatenate(cyl)),
         cylinder_radii=np.concatenate(cyl_r),
         cylinder_ids=np.concatenate(cyl_id).astype(np.uint8),
         cylinder_caps=np.concatenate(cyl_cap),
-        spheres=_transform(T_camera_palm, np.concatenate(sph)),
+        spheres=apply_transform(T_camera_palm, np.concatenate(sph)),
         sphere_radii=np.concatenate(sph_r),
         sphere_ids=np.concatenate(sph_id).astype(np.uint8),
     )
@@ -751,7 +748,7 @@ def _square_area_px(
         np.column_stack([np.full(samples, -half), s]),
     ]
     square = np.column_stack([np.concatenate(edges), np.zeros(4 * samples)])
-    points = _transform(T_camera_palm, square)
+    points = apply_transform(T_camera_palm, square)
     if np.any(points[:, 2] <= _NEAR_MM):
         return 0.0
     return _polygon_area(camera.project(points))
@@ -832,11 +829,6 @@ def _face_texture(glove: GloveProfile, palm: _PalmGeometry) -> _FaceTexture:
     return _FaceTexture(tuple(levels), tau, (x0, y0), (left, left + side), (top, top + side))
 
 
-def _hue_distance_deg(h1: np.ndarray, h2: np.ndarray) -> np.ndarray:
-    d = np.abs(h1 - h2) % 360.0
-    return np.minimum(d, 360.0 - d)
-
-
 def _clutter_color(
     rng: np.random.Generator, cap_hues_deg: np.ndarray, *, any_color: bool
 ) -> tuple[float, float, float]:
@@ -856,7 +848,7 @@ def _clutter_color(
     else:
         while True:
             hsv = np.array([rng.uniform(0, 180), rng.uniform(0, 200), rng.uniform(40, 240)])
-            if hsv[1] < 80 or _hue_distance_deg(2.0 * hsv[0], cap_hues_deg).min() >= 35:
+            if hsv[1] < 80 or hue_distance_deg(2.0 * hsv[0], cap_hues_deg).min() >= 35:
                 break
         rgb = cv2.cvtColor(np.uint8(hsv).reshape(1, 1, 3), cv2.COLOR_HSV2RGB).reshape(3)
     return tuple(float(c) for c in np.clip(rgb, 0, 255)[::-1])  # type: ignore[return-value]
@@ -949,12 +941,7 @@ def _checked_transform(T_camera_palm: np.ndarray) -> np.ndarray:
     T = np.asarray(T_camera_palm, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise InputError(f"T_camera_palm must be a finite 4x4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    if (
-        not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0])
-        or not np.allclose(R @ R.T, np.eye(3), atol=1e-6)
-        or np.linalg.det(R) < 0
-    ):
+    if not is_rigid_transform(T):
         raise InputError(
             "T_camera_palm must be a rigid transform: orthonormal rotation with "
             "determinant +1 and last row [0, 0, 0, 1]"
@@ -1034,19 +1021,11 @@ def white_balance_gains(color_temperature_k: float, white_balance_k: float) -> n
     return gains / float(_SRGB_LUMA @ gains)
 
 
-def _srgb_to_linear(v: np.ndarray) -> np.ndarray:
-    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
-
-
-def _linear_to_srgb(v: np.ndarray) -> np.ndarray:
-    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.power(v, 1.0 / 2.4) - 0.055)
-
-
 def _cast_lut(gains_rgb: np.ndarray) -> np.ndarray:
     """A (1, 256, 3) uint8 table for ``cv2.LUT`` on BGR frames: decode sRGB, apply the gains
     in linear light, clip, encode."""
-    v = _srgb_to_linear(np.arange(256) / 255.0)
-    out = _linear_to_srgb(np.clip(v[:, None] * np.asarray(gains_rgb)[::-1][None, :], 0.0, 1.0))
+    v = srgb_to_linear(np.arange(256) / 255.0)
+    out = linear_to_srgb(np.clip(v[:, None] * np.asarray(gains_rgb)[::-1][None, :], 0.0, 1.0))
     return np.clip(np.rint(out * 255.0), 0, 255).astype(np.uint8).reshape(1, 256, 3)
 
 
@@ -1264,7 +1243,7 @@ class GloveRenderer:
             self.glove, self._palm, T, joints_palm, forearm=self.options.forearm
         )
         raster = self._rasterize(T, prims)
-        joints_camera = _transform(T, joints_palm)
+        joints_camera = apply_transform(T, joints_palm)
         tips_camera = np.ascontiguousarray(joints_camera[:, 3])  # cv2 needs contiguous
         cap_fraction, cap_px = self._cap_visibility(raster, prims)
         truth = FrameTruth(
@@ -1290,10 +1269,10 @@ class GloveRenderer:
         r_cyl, r_sph = prims.cylinder_radii[:, None], prims.sphere_radii[:, None]
         groups = np.concatenate(
             [
-                _transform(
+                apply_transform(
                     T, _rect_outline(*palm.face_bounds(), 0.0 if side >= 0 else -2.0 * palm.rim)
                 )[None],
-                _transform(T, _rect_outline(-h, h, -h, h, 0.0))[None],
+                apply_transform(T, _rect_outline(-h, h, -h, h, 0.0))[None],
                 _box_corners(np.minimum(a, b) - r_cyl, np.maximum(a, b) + r_cyl),
                 _box_corners(prims.spheres - r_sph, prims.spheres + r_sph),
             ]
