@@ -166,7 +166,7 @@ def track_sequence(
     """Track a rendered sequence from a fresh tracker; returns pose-stream records.
 
     ``tracker``: one to reuse (built for this camera, glove and method), ``reset()`` first
-    so that it starts as a fresh one would; building one takes about 0.2 s.
+    so that it starts as a fresh one would, and saves building its tables again.
     """
     if tracker is None:
         tracker = Tracker(camera, glove, options=TrackerOptions(method=method))

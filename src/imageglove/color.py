@@ -23,8 +23,7 @@ so the rule holds from shadow to highlight:
 Speed: detection runs on a frame resized by ``scale`` with ``INTER_AREA``; the LUT is
 indexed with one ``cv2.LUT`` and one gather; all classes are eroded together and labelled
 in one connected-components pass; each cap's centroid is then refined at full resolution
-inside its small bounding box. About 1 ms per 640×480 frame on one thread
-(``cv2.setNumThreads(1)``, median over frames fresh from memory).
+inside its small bounding box. Its time per frame is in docs/benchmark.md (``caps_ms``).
 """
 
 from __future__ import annotations
@@ -313,8 +312,8 @@ class CapDetector:
     confident_pixels : int, full-resolution pixels
         Area at and above which the size term of the confidence is 1.
     refine : bool
-        Measure each cap's centroid at full resolution inside its bounding box (about
-        0.05 px median error on synthetic caps, against 0.2 px on the resized frame).
+        Measure each cap's centroid at full resolution inside its bounding box (the
+        resized frame's centroid is several times coarser on synthetic caps).
     """
 
     def __init__(
@@ -441,8 +440,7 @@ class CapDetector:
         """``[lo, hi)`` grown (or, at the frame's edge, shifted or cut) to a whole number of
         the resize's blocks when ``1 / scale`` is a whole number: ``INTER_AREA`` by an exact
         integer factor is OpenCV's fast path; one pixel more or less falls back to its
-        general area resampling, about 14 times slower (0.98 against 0.07 ms for a 301 px
-        square box at scale 0.5)."""
+        general area resampling, an order of magnitude slower."""
         n = round(1.0 / self.scale)
         if n < 2 or abs(n * self.scale - 1.0) > 1e-9 or (hi - lo) % n == 0:
             return lo, hi

@@ -50,20 +50,20 @@ from imageglove.pipeline import hand_box, hand_workspace_palm
 # docs/doctor.md gives the measurements behind each of these.
 
 #: Mean luminance (BT.601 luma, 0-255) below which the frame is too dark: on the synthetic
-#: glove the caps' shaded sides fall under the colour table's value gate (50) and are lost
-#: below a mean of about 35 (exposure 0.3: 72 % of caps seen; 0.35, mean 40: all).
+#: glove the caps' shaded sides fall under the colour table's value gate (50) and caps are
+#: lost below a mean of about 35.
 DARK_FAIL_LUMA = 35.0
 DARK_WARN_LUMA = 50.0
 #: A pixel is clipped when any channel reaches this; crushed when its luma is at most
 #: ``CRUSHED_LUMA`` (where sensor noise decides its hue).
 CLIPPED_LEVEL = 250
 CRUSHED_LUMA = 16
-#: Fractions of the frame clipped white: a good synthetic frame clips 0.6 %; exposure 1.4
-#: clips 9 % (white paper and light cloth), 2.0 40 %, 2.5 64 % (where the light blue and
-#: purple caps lose 55-70 % of their area to clipping).
+#: Fractions of the frame clipped white: a good synthetic frame clips almost nothing;
+#: overexposure clips the white paper and light cloth first (warn), and by half the frame
+#: the light blue and purple caps lose most of their area, and their hue, to clipping.
 CLIPPED_WARN_FRACTION = 0.05
 CLIPPED_FAIL_FRACTION = 0.50
-#: Fractions of the frame crushed black (exposure 0.2: 21 %, 0.4: 0.8 %).
+#: Fractions of the frame crushed black (where noise decides the hue).
 CRUSHED_WARN_FRACTION = 0.10
 CRUSHED_FAIL_FRACTION = 0.40
 #: Estimated sensor noise (grey levels) above which the set-up is in dim light at high gain:
@@ -77,9 +77,9 @@ CAST_FAIL_HUE_DEG = 15.0
 #: centre (the black square ends at 0.5; ArUco needs at least one cell of white beyond it).
 PAPER_RING = (0.56, 0.64)
 #: Marker side, pixels per cell of the printed grid (a 4x4 marker has 6 cells a side). On
-#: the synthetic open hand (default camera, 40 mm marker) the rotation error's 95th
-#: percentile is 0.2-0.45° down to 29 px (4.9 px a cell, 800 mm), 0.7-1.5° at 24-27 px and
-#: 11° at 20 px (mirror flips); all five caps are seen down to 29 px, 72 % at 24 px.
+#: the synthetic open hand the palm's rotation stays within a degree down to about 5 px a
+#: cell and the caps are all seen; below about 3.3 px a cell the pose's mirror solution
+#: wins and caps are lost.
 MARKER_WARN_PX_PER_CELL = 5.0
 MARKER_FAIL_PX_PER_CELL = 3.3
 #: Tilt (degrees) of the marker's normal from the line of sight above which it is
@@ -89,7 +89,7 @@ TILT_WARN_DEG = 60.0
 BORDER_MARGIN_FRACTION = 0.05
 #: A cap is small when its eroded area is below this share of the area a cap of the
 #: profile's radius would have at the marker's distance (eroded the same way; the synthetic
-#: open hand gives 0.75-1.3).
+#: open hand's caps are near 1).
 CAP_SMALL_RATIO = 0.3
 #: ...and large when above this multiple of it (a region of the cap's colour round it).
 CAP_LARGE_RATIO = 4.0

@@ -111,7 +111,7 @@ def nearest_on_trajectory(C: np.ndarray, e: np.ndarray, traj: Trajectory) -> Ray
     Preferring the crossing nearest the previous frame's θ2 (plain or constant-velocity,
     at weights of 10–60 mm per radian) was tried and made the bench worse: once a
     partly hidden cap pushes the choice onto the wrong crossing, continuity keeps it there
-    (open hand p95 fingertip error 1.4 → 33 mm).
+    (the open hand's worst frames most of all).
     """
     P = traj.starts
     d = traj.segment_vectors
@@ -392,9 +392,9 @@ class SurfaceEstimate:
 
 #: Near a fold two intersections a few degrees apart explain the pixel equally (a relaxed
 #: open finger at PIP 10° and its mirror at 20°); this much cost per radian of flexion tips
-#: the choice toward the more open finger. Measured on two rendered sets of the four
-#: experiments: open-hand fingertip median 9.7 → 0.8 mm and p95 39 → 3.7 mm, fist and
-#: scissors unchanged (with ``pipeline.VELOCITY_GUESS_GAIN`` 0.5).
+#: the choice toward the more open finger. Chosen on rendered sets of the four
+#: experiments: it removes the open hand's mirror-branch errors and leaves fist and
+#: scissors as they were (with ``pipeline.VELOCITY_GUESS_GAIN`` 0.5).
 OPEN_PRIOR = 0.3
 
 #: Crossing sine at and above which a ray–surface intersection counts as well conditioned.

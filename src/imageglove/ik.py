@@ -6,8 +6,8 @@ leaves the tip farther from the goal is undone. Sweeps repeat until the tip is w
 tolerance or an iteration cap is hit. The start is the previous frame's pose (warm start).
 
 The three flexion axes of a digit are parallel, so with the abduction fixed the chain is
-planar: the solver works in the digit's flexion plane with scalar arithmetic (a few
-microseconds per sweep), and optionally turns the abduction joint about ``z_base`` too.
+planar: the solver works in the digit's flexion plane with scalar arithmetic (no
+matrices per sweep), and optionally turns the abduction joint about ``z_base`` too.
 """
 
 from __future__ import annotations
@@ -34,15 +34,15 @@ class IKResult:
 @dataclass(frozen=True)
 class CCDOptions:
     """``max_iterations`` sweeps; ``tolerance_mm`` stop distance (a pixel at 450 mm is
-    0.75 mm; tightening 0.2 to 0.05 mm tripled the IK time and changed no error);
+    0.75 mm; a tighter tolerance costs IK time and changes no error);
     ``max_step_rad`` the largest turn of one joint in one visit before damping weights;
     ``solve_abduction`` lets the root joint move (the thesis keeps it fixed).
 
     The small default step is what makes the damping work: with every joint's turn capped
     in proportion to the coupling's slopes, a warm-started sweep moves the joints together
-    along the S-curve. With a 25° cap the first joint visited (DIP) takes most of the motion
-    and the finger drifts off the coupled pose (measured on a closing index finger: DIP
-    median error 15° at a 25° cap, 5.6° at 1°).
+    along the S-curve. With a large cap (25°) the first joint visited (DIP) takes most of
+    the motion and the finger drifts off the coupled pose: a closing index finger's DIP
+    error is several times what it is at 1°.
     """
 
     max_iterations: int = 60

@@ -96,13 +96,14 @@ class FilterSettings:
     ``palm_translation`` mm (beta per mm/s); ``palm_rotation`` radians (beta per rad/s).
     ``enabled`` switches all filtering off.
 
-    The per-frame estimates are already quiet (a still rendered hand: 0.089 mm tip
-    standard deviation unfiltered), so the filter's job is the last bit of jitter without
-    lag: a low cutoff when still that opens fast with speed, with a quick speed estimate
-    (8 Hz) for the angles so a closing fist is not held back at its onset. Measured on
-    rendered sequences (45–60 frames): 0.069 mm still-hand tip jitter (0.089 unfiltered)
-    and a fist fingertip median of 0.70 mm (0.62 unfiltered); the paper's 1 Hz speed
-    cutoff gave 1.32 mm, and a 1.5 Hz cutoff with small betas 17 mm (lag).
+    The per-frame estimates are already quiet (a still rendered hand's tips move by a
+    fraction of a millimetre unfiltered), so the filter's job is the last bit of jitter
+    without lag: a low cutoff when still that opens fast with speed, with a quick speed
+    estimate (8 Hz) for the angles so a closing fist is not held back at its onset. Chosen
+    on rendered sequences: these defaults lower the still hand's jitter and cost the fist
+    little; the paper's 1 Hz speed cutoff, or a 1.5 Hz cutoff with small betas, lag a
+    closing fist by millimetres (the bench's ``still`` and ``sweep`` conditions,
+    docs/benchmark.md, measure jitter and lag).
     """
 
     enabled: bool = True

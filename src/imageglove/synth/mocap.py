@@ -98,12 +98,12 @@ tip–middle segment turns through 60° against the back of the hand).
   chooses among the poses that reach the marker; then twice again, each frame pulled toward
   its neighbours' mean pose (10 mm per radian, σ = 3 frames), because a fingertip is reached
   by an MCP-bent or a PIP-bent finger and independent fits jump between them.
-  ``tip_residual_mm`` is what is left: median 0.5 mm, 95th percentile 3.3 mm over the whole
-  recording at 30 fps (where the model's digit cannot reach the recorded tip).
+  ``tip_residual_mm`` is what is left: well under a millimetre typically, a few where the
+  model's digit cannot reach the recorded tip.
 - **Held-out check.** The ``*_middle`` markers are not fitted: each is fixed rigidly to its
   proximal phalanx where the open hand's fit put it, then predicted from the fitted angles;
-  ``middle_residual_mm`` is the distance to where it was recorded: median 4.1 mm, but 95th
-  percentile 30 mm, growing with the finger's fitted PIP (r = 0.91–0.98). A
+  ``middle_residual_mm`` is the distance to where it was recorded: millimetres typically,
+  centimetres at the worst, growing with the finger's fitted PIP. A
   fingertip alone cannot say how a finger shares its flexion between MCP and PIP; the fit's
   pull toward the thesis coupling puts it in the PIP where this recording has it in the MCP.
 

@@ -118,12 +118,12 @@ class SceneOptions:
     forearm : bool
         Draw a forearm leaving the wrist.
     supersample : int
-        Samples per pixel along each axis for silhouettes and occlusion edges (2: about
-        16 ms a 640×480 frame on one core; 1: about 10 ms, hard edges).
+        Samples per pixel along each axis for silhouettes and occlusion edges (2: smooth
+        edges; 1: faster, hard edges).
     marker_supersample : int
         Samples per pixel along each axis for the palm's printed face; a multiple of
-        ``supersample``. With 4 the marker's edges sit within 0.01 px of their projection
-        (0.05 px under the default noise).
+        ``supersample``. With 4 the marker's edges sit within a hundredth of a pixel of
+        their projection (before noise).
     light_camera : (3,) float, camera frame
         Direction toward the distant light (normalised on use); default: above, left of and
         behind the camera.
@@ -1126,7 +1126,7 @@ def jpeg_round_trip(frame_bgr: np.ndarray, quality: int) -> np.ndarray:
 def _normal_quantiles(levels: int = 65536) -> np.ndarray:
     """Standard normal quantiles at ``(k + 1/2) / levels``, float32: a lookup table that
     turns uniform 16-bit draws into Gaussian ones (inverse-CDF sampling; tails at 4.3σ).
-    Three times faster than ``Generator.standard_normal`` for a frame's worth."""
+    Cheaper than ``Generator.standard_normal`` for a frame's worth of noise."""
     normal = NormalDist()
     q = np.array([normal.inv_cdf((k + 0.5) / levels) for k in range(levels)])
     table = (q / q.std()).astype(np.float32)
