@@ -26,7 +26,8 @@ from imageglove.errors import InputError
 from imageglove.glove import GloveProfile
 from imageglove.io.sources import Frame
 from imageglove.overlay import annotate
-from imageglove.pipeline import HandPose, Tracker
+from imageglove.pipeline import Tracker
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput, PoseSink
 
 

@@ -56,7 +56,7 @@ Record = dict[str, Any]
 # --------------------------------------------------------------------------- writing
 
 
-def _json_array(a: np.ndarray) -> list | None:
+def _json_array(a: np.ndarray) -> list[Any] | None:
     """Nested lists of floats with None for NaN; None when every entry is NaN."""
     nan = np.isnan(a)
     if nan.all():

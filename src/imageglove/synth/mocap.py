@@ -119,6 +119,7 @@ import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -311,7 +312,7 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
         return np.array(vals)
 
     take("HIERARCHY")
-    joints: list[dict] = []
+    joints: list[dict[str, Any]] = []
     n_channels = 0
 
     def joint_block(name: str, parent: int) -> None:

@@ -53,6 +53,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -493,7 +494,9 @@ def _free(
 # --------------------------------------------------------------------------- the bench's
 
 
-def _keyed(u: np.ndarray, values: np.ndarray | list, knots: np.ndarray | None = None) -> np.ndarray:
+def _keyed(
+    u: np.ndarray, values: np.ndarray | list[Any], knots: np.ndarray | None = None
+) -> np.ndarray:
     """Keyframes ``values`` (K, ...) at normalised times ``knots`` (K,) (default: evenly
     spaced over [0, 1]) joined by half cosines: smooth, zero velocity at every key."""
     v = np.asarray(values, dtype=np.float64)
