@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -26,13 +26,14 @@ from imageglove.bench import (
     EXPERIMENTS,
     FPS,
     load_mocap_motions,
-    truth_record,
+    truth_frame,
 )
 from imageglove.camera import CameraModel, default_camera
 from imageglove.errors import InputError
 from imageglove.evaluation import json_ready, score
-from imageglove.io.posestream import PoseStream, hand_pose_record, stream_from_records
+from imageglove.io.posestream import PoseStream
 from imageglove.pipeline import Method, Tracker, TrackerOptions
+from imageglove.pose import HandPose, TruthFrame
 from imageglove.synth.motions import Motion, MotionName, make_motion
 from imageglove.synth.population import PopulationSpec, Wearer, draw_population
 from imageglove.synth.render import GloveRenderer, SceneOptions
@@ -143,13 +144,13 @@ def wearer_motions(wearer: Wearer, config: PopulationConfig) -> list[Motion]:
 
 @dataclass(frozen=True)
 class WearerRun:
-    """One wearer's session: truth records and, per method, estimate records."""
+    """One wearer's session: each frame's truth and, per method, each frame's pose."""
 
     wearer: Wearer
     clips: tuple[str, ...]
     duration_s: float
-    truth: tuple[dict[str, Any], ...]
-    estimates: dict[str, tuple[dict[str, Any], ...]]
+    truth: tuple[TruthFrame, ...]
+    estimates: dict[str, tuple[HandPose, ...]]
 
 
 def run_wearer(
@@ -162,9 +163,10 @@ def run_wearer(
     """Render the wearer's session frame by frame and track each frame with every method
     (no frame is kept: memory holds one frame, whatever the session's length)."""
     clips = wearer_motions(wearer, config)
+    rendered = wearer.rendered_glove()
     renderer = GloveRenderer(
         camera,
-        wearer.rendered_glove(),
+        rendered,
         options=SceneOptions(),
         rng=np.random.default_rng([config.seed, wearer.index, 2]),
     )
@@ -172,8 +174,8 @@ def run_wearer(
     trackers = {
         m: Tracker(camera, profile, options=TrackerOptions(method=m)) for m in config.methods
     }
-    truth: list[dict[str, Any]] = []
-    est: dict[str, list[dict[str, Any]]] = {m.value: [] for m in config.methods}
+    truth: list[TruthFrame] = []
+    est: dict[str, list[HandPose]] = {m.value: [] for m in config.methods}
     clock = 0.0
     frame = 0
     for clip in clips:
@@ -184,12 +186,10 @@ def run_wearer(
         for k in range(len(clip)):
             ts = clock + float(clip.timestamps_s[k])
             r = renderer.render(T_marker[k], clip.angles_rad[k])
-            truth.append(truth_record(frame, ts, r.truth))
+            truth.append(truth_frame(frame, ts, r.truth, rendered.hand))
             for m, tracker in trackers.items():
                 pose = tracker.process(r.image_bgr, ts)
-                rec = hand_pose_record(pose)
-                rec["frame"] = frame
-                est[m.value].append(rec)
+                est[m.value].append(replace(pose, frame_index=frame))
             frame += 1
             if on_frame is not None:
                 on_frame()
@@ -223,24 +223,24 @@ def confident_wrong_fraction(confidence: np.ndarray, error_mm: np.ndarray) -> fl
     return float(np.mean(error_mm[sure] > WRONG_MM)) if sure.any() else math.nan
 
 
-def _window(records: Sequence[dict[str, Any]], keep: np.ndarray) -> list[dict[str, Any]]:
-    return [r for r, k in zip(records, keep, strict=True) if k]
+def _window(items: Sequence[Any], keep: np.ndarray) -> list[Any]:
+    return [r for r, k in zip(items, keep, strict=True) if k]
 
 
 def score_wearer(run: WearerRun, config: PopulationConfig) -> dict[str, Any]:
     """Per method and window: the ``FIGURES`` of one wearer (None where a window is empty)
     and the raw (confidence, error) pairs for the reliability table (``_tips``)."""
-    times = np.array([r["timestamp_s"] for r in run.truth])
+    times = np.array([t.pose.timestamp_s for t in run.truth])
     windows = {"all_frames": np.ones(len(times), dtype=bool), "after_10s": times >= config.after_s}
     out: dict[str, Any] = {}
-    for m, records in run.estimates.items():
+    for m, poses in run.estimates.items():
         per: dict[str, Any] = {}
         for w, keep in windows.items():
             if not keep.any():
                 per[w] = {k: math.nan for k in FIGURES} | {"frames": 0}
                 continue
-            est = stream_from_records(_window(records, keep))
-            tru = stream_from_records(_window(run.truth, keep))
+            est = PoseStream.from_poses(_window(poses, keep))
+            tru = PoseStream.from_truth(_window(run.truth, keep))
             s = score(est, tru)
             conf, err = tip_errors(est, tru)
             figures = {k: s.get(k, math.nan) for k in SCORE_FIGURES}
