@@ -69,7 +69,11 @@ SCORE_FIGURES: tuple[str, ...] = (
     "palm_translation_error_mm_median",
     "tracked_fraction",
 )
-FIGURES: tuple[str, ...] = (*SCORE_FIGURES, "confident_wrong_fraction")
+FIGURES: tuple[str, ...] = (
+    *SCORE_FIGURES,
+    "palm_measured_fraction_all",
+    "confident_wrong_fraction",
+)
 GROUPS: tuple[str, ...] = ("all", "right", "left")
 WINDOWS: tuple[str, ...] = ("all_frames", "after_10s")
 
@@ -244,6 +248,10 @@ def score_wearer(run: WearerRun, config: PopulationConfig) -> dict[str, Any]:
             s = score(est, tru)
             conf, err = tip_errors(est, tru)
             figures = {k: s.get(k, math.nan) for k in SCORE_FIGURES}
+            # over every frame of the window: ``tracked_fraction`` counts only frames with
+            # the whole marker in view, which a wearer whose thumb covers part of the
+            # marker in every frame never has
+            figures["palm_measured_fraction_all"] = float(np.mean(est.palm_status == "measured"))
             figures["confident_wrong_fraction"] = confident_wrong_fraction(conf, err)
             figures["confident_tips"] = int(np.sum(conf >= CONFIDENT))
             figures["frames"] = int(keep.sum())
@@ -390,7 +398,8 @@ TEXT_ROWS: tuple[tuple[str, str, str, int], ...] = (
     ("all_joints_error_deg_median", "all 20 joints error, median", "deg", 1),
     ("palm_rotation_error_deg_median", "palm (marker) rotation, median", "deg", 2),
     ("palm_translation_error_mm_median", "palm (marker) translation, median", "mm", 2),
-    ("tracked_fraction", "tracked fraction", "", 3),
+    ("tracked_fraction", "tracked fraction (marker wholly visible)", "", 3),
+    ("palm_measured_fraction_all", "palm measured, all frames", "", 3),
     ("confident_wrong_fraction", "confident-wrong (conf >= 0.5, > 15 mm)", "", 3),
 )
 
@@ -427,6 +436,14 @@ def format_population(section: dict[str, Any]) -> str:
                 _cell(section["summary"][m][g][win][key], decimals).rjust(cell_w) for m, g in cols
             )
             lines.append(name.ljust(label_w) + cells)
+        counted = "".join(
+            (
+                f"{section['summary'][m][g][win]['fingertip_error_mm_median']['wearers']}"
+                f"/{sum(g in ('all', w['hand']) for w in section['wearers'])}"
+            ).rjust(cell_w)
+            for m, g in cols
+        )
+        lines.append("wearers with a fingertip figure".ljust(label_w) + counted)
     lines += [
         "",
         "reliability: every reported tip of every wearer (all frames, 5 digits) by its "
