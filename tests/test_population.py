@@ -224,6 +224,8 @@ def test_a_tiny_population_runs_and_reports_every_figure() -> None:
         is None
     )
     assert section["summary"]["full"]["all"]["all_frames"]["tracked_fraction"]["wearers"] == 2
+    for w in section["wearers"]:
+        assert 0.0 <= w["scores"]["full"]["all_frames"]["palm_measured_fraction_all"] <= 1.0
     text = format_population(section)
     assert "population figure" in text and "reliability" in text and "0.75-1.00" in text
 
