@@ -1,9 +1,12 @@
-"""One frame in, one hand pose out: the thesis pipeline (fig. 4.1).
+"""One frame in, one hand pose out: the thesis pipeline (fig. 4.1), for every method.
 
-camera frame → cap centroids (§4.1) + palm marker pose (§4.2) → a ray per cap in the palm
-frame (§4.3) → fingertip 3D on the digit's trajectory (§4.5) → CCD inverse kinematics
-(§4.6). ``Tracker`` is the thin stateful shell: it holds the detectors, the precomputed
-trajectories and the previous frame's pose for warm starts.
+camera frame → cap centroids (§4.1) + palm marker pose (§4.2) → the palm, filtered and
+predicted as the method declares → a ray per cap → the method's estimator
+(``imageglove.estimators``: fingertip 3D, §4.5, and joint angles, §4.6) → the temporal
+filter and the digits' status → ``pose.HandPose``. ``Tracker`` is the thin stateful shell:
+it holds the detectors, the estimator, the filters and the previous frame's pose for warm
+starts; it knows the method only through the estimator's ``TrackingPolicy``
+(docs/architecture.md).
 """
 
 from __future__ import annotations
@@ -11,62 +14,59 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from enum import Enum
-from typing import Any
 
 import numpy as np
 
 from imageglove.camera import CameraModel
-from imageglove.color import CapDetector, lut_for
+from imageglove.color import CapDetector, CapObservations, lut_for
 from imageglove.errors import InputError
-from imageglove.fingertip import (
-    ProfileSet,
-    SurfaceEstimate,
-    Trajectory,
-    digit_profile,
-    digit_trajectory,
-    estimate_on_surface,
-    nearest_on_trajectory,
-    ray_in_palm,
-    surface_hits_each,
+from imageglove.estimators import (
+    DEFAULT_METHOD,
+    THESIS_THUMB_DEG,
+    Estimate,
+    Method,
+    Observations,
+    Previous,
+    estimator_for,
 )
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
-from imageglove.ik import CCDOptions, solve_ccd
+from imageglove.ik import CCDOptions
 from imageglove.marker import MarkerDetector, MarkerPose
-from imageglove.pose import DigitPose, DigitStatus, HandPose, PalmPose, PalmStatus
-from imageglove.tracking import (
-    BranchPredictor,
-    BranchSettings,
-    FilterSettings,
-    GapPolicy,
-    OneEuroFilter,
-    PalmFilter,
-)
+from imageglove.pose import DigitPose, DigitStatus, HandPose, PalmPose, PalmSource, PalmStatus
+from imageglove.tracking import FilterSettings, GapPolicy, OneEuroFilter, PalmFilter
 
-
-class Method(str, Enum):
-    """Which estimator turns rays into joint angles."""
-
-    THESIS = "thesis"  # trajectory + CCD, abduction at mid-range, thumb fixed
-    FULL = "full"  # ray ∩ coupled-tip surface: abduction and thumb, filtered over time
-
-
-#: The thesis keeps the thumb rigid; this is the pose it is held in (degrees, chain order:
-#: CM radial, CM palmar, MP, IP) — a relaxed thumb beside the index finger.
-THESIS_THUMB_DEG = (20.0, 15.0, 10.0, 10.0)
+__all__ = [
+    "CAP_GATE_MM",
+    "THESIS_THUMB_DEG",
+    "WORKSPACE_MARGIN_MM",
+    "DigitPose",
+    "DigitStatus",
+    "HandPose",
+    "Method",
+    "PalmPose",
+    "PalmStatus",
+    "Tracker",
+    "TrackerOptions",
+    "check_frame",
+    "hand_box",
+    "hand_workspace_palm",
+]
 
 
 @dataclass(frozen=True)
 class TrackerOptions:
-    """``method`` the estimator; ``ccd`` the IK settings; ``trajectory_samples`` vertices of
-    each fingertip polyline; ``max_gap_mm`` ray-to-trajectory distance above which a digit
-    is reported lost rather than snapped onto its curve; ``thumb_fixed_deg`` the thesis's
-    rigid thumb. The full method only: ``filters`` (One Euro, ``tracking.FilterSettings``)
-    and ``gaps`` (how long unseen digits and palm are ``predicted``, ``tracking.GapPolicy``).
-    The thesis method is run as published: no filtering, no prediction."""
+    """``method`` the estimator, by its name in ``estimators.ESTIMATORS`` (the ones that
+    ship are ``Method`` members); ``ccd`` the IK settings; ``trajectory_samples`` vertices
+    of each fingertip polyline or profile; ``max_gap_mm`` ray-to-trajectory distance above
+    which a digit is reported lost rather than snapped onto its curve; ``thumb_fixed_deg``
+    the thesis's rigid thumb (and every method's thumb before it is first seen);
+    ``filters`` (One Euro, ``tracking.FilterSettings``) and ``gaps`` (how long unseen
+    digits and palm are ``predicted``, ``tracking.GapPolicy``) for the methods whose
+    ``TrackingPolicy`` asks for them (the full method; the thesis method is run as
+    published: no filtering, no prediction)."""
 
-    method: Method = Method.FULL
+    method: Method = DEFAULT_METHOD
     ccd: CCDOptions = field(default_factory=CCDOptions)
     trajectory_samples: int = 48
     max_gap_mm: float = 20.0
@@ -74,12 +74,6 @@ class TrackerOptions:
     filters: FilterSettings = field(default_factory=FilterSettings)
     gaps: GapPolicy = field(default_factory=GapPolicy)
 
-
-#: The share of last frame's angular velocity carried into where a local fit starts when
-#: a ray meets no intersection (``Tracker._fit_start``). Which branch a finger took
-#: through a fold is told by ``tracking.BranchPredictor`` instead (it replaced this guess
-#: there: fingertip p95 8.2 → 7.2 mm on the bench's four experiments).
-VELOCITY_GUESS_GAIN = 0.5
 
 #: How far (mm at the hand's depth) a cap may be from where last frame's pose puts it:
 #: a fingertip moving 1.5 m/s at 30 fps moves 50 mm a frame.
@@ -164,10 +158,10 @@ def check_frame(frame_bgr: object, camera: CameraModel) -> np.ndarray:
 class Tracker:
     """``Tracker(camera, glove).process(frame_bgr, timestamp_s) -> HandPose``.
 
-    The thin stateful shell around the per-frame estimators: it holds the detectors, the
-    precomputed trajectories and surfaces, the previous pose (warm starts, continuity, the
-    cap search) and, for the full method, the filters and the time each digit and the palm
-    were last seen.
+    The thin stateful shell around the method's estimator (``estimators.ESTIMATORS``, by
+    ``options.method``): it holds the detectors, the estimator, the previous pose (warm
+    starts, continuity, the cap search), and the filters and the time each digit and the
+    palm were last seen, used as the estimator's ``TrackingPolicy`` says.
     """
 
     def __init__(
@@ -176,30 +170,21 @@ class Tracker:
         self.camera = camera
         self.glove = glove
         self.options = options or TrackerOptions()
-        self._full = self.options.method is Method.FULL
-        # the thesis detects the whole marker or nothing (ARToolKit); the full method also
-        # checks every detection against the printed pattern and tracks it when covered
-        self._marker = MarkerDetector(glove.marker, camera, track_partial=self._full)
+        method = self.options.method
+        self._method = str(getattr(method, "value", method))
+        self._estimator = estimator_for(method)(camera, glove, self.options)
+        self._policy = self._estimator.policy
+        self._marker = MarkerDetector(
+            glove.marker, camera, track_partial=self._policy.partial_marker
+        )
         self._caps = CapDetector(lut_for(glove))
         self._workspace_palm = hand_workspace_palm(glove)
-        self._trajectories: tuple[Trajectory, ...] = tuple(
-            digit_trajectory(d, samples=self.options.trajectory_samples) for d in glove.hand.digits
-        )
-        self._profiles = ProfileSet(
-            tuple(
-                digit_profile(d, samples=self.options.trajectory_samples) for d in glove.hand.digits
-            )
-        )
-        # each digit's base frame: a ray goes palm -> base for all five at once
-        self._R_palm_base = np.stack([d.T_palm_base[:3, :3] for d in glove.hand.digits])
-        self._t_palm_base = np.stack([d.T_palm_base[:3, 3] for d in glove.hand.digits])
         self._thumb = glove.hand.digit("thumb").clamp(
             np.radians(np.array(self.options.thumb_fixed_deg))
         )
         filters = self.options.filters
         self._palm_filter = PalmFilter(filters)
         self._angle_filters = [OneEuroFilter(filters.angles) for _ in DIGITS]
-        self._branches = [BranchPredictor(BranchSettings()) for _ in DIGITS]
         self.reset()
 
     @property
@@ -228,8 +213,7 @@ class Tracker:
         self._palm_filter.reset()
         for f in self._angle_filters:
             f.reset()
-        for b in self._branches:
-            b.reset()
+        self._estimator.reset()
 
     def process(self, frame_bgr: np.ndarray, timestamp_s: float) -> HandPose:
         frame = check_frame(frame_bgr, self.camera)
@@ -253,15 +237,20 @@ class Tracker:
             digits = self._lost(caps.pixels, timings)
             palm = PalmPose(PalmStatus.LOST)
         else:
-            digits = self._digits(T_meas, T_out, caps, ts, palm_weight, timings)
+            rays = self.camera.pixel_to_ray(np.nan_to_num(caps.pixels))
+            estimate = self._estimator.estimate(
+                Observations(ts, T_meas, caps, rays, palm_weight),
+                Previous(self._angles, self._before, self._tracked_last),
+            )
+            digits = self._digits(estimate, T_out, caps, ts, palm_weight, timings)
             palm = PalmPose(
                 palm_status,
                 T_out,
                 math.nan if marker is None else float(marker.reprojection_error_px),
-                None if marker is None else marker.source.value,
+                None if marker is None else PalmSource(marker.source.value),
             )
         timings["total_ms"] = (time.perf_counter() - t0) * 1e3
-        pose = HandPose(self._frame_index, ts, palm, digits, self.options.method.value, timings)
+        pose = HandPose(self._frame_index, ts, palm, digits, self._method, timings)
         self._frame_index += 1
         return pose
 
@@ -273,13 +262,14 @@ class Tracker:
         """Status, the pose to measure rays with, the pose to report, and a weight (0–1)
         that scales digit confidences when the palm is only predicted."""
         gap = self.options.gaps
+        filtered = self._policy.palm_filter
         if marker is not None:
             self._palm_seen_s = ts
             T = marker.T_camera_palm
-            out = self._palm_filter.update(T, ts) if self._full else T
+            out = self._palm_filter.update(T, ts) if filtered else T
             return PalmStatus.MEASURED, T, out, 1.0
         unseen = ts - self._palm_seen_s
-        if self._full and unseen <= gap.predict_s:
+        if filtered and unseen <= gap.predict_s:
             T_pred = self._palm_filter.predict(ts, unseen)
             if T_pred is not None:
                 return (
@@ -293,72 +283,27 @@ class Tracker:
 
     def _digits(
         self,
-        T_meas: np.ndarray,
+        estimate: Estimate,
         T_out: np.ndarray,
-        caps,
+        caps: CapObservations,
         ts: float,
         palm_weight: float,
         timings: dict[str, float],
     ) -> tuple[DigitPose, ...]:
-        hand = self.glove.hand
-        opts = self.options
-        t_fingertip = t_ik = 0.0
-        # per digit: the DigitPose fields but the tips, which are computed for all together
-        found: list[tuple[DigitStatus, float, np.ndarray, np.ndarray, dict[str, Any]]] = []
-        rays = self.camera.pixel_to_ray(np.nan_to_num(caps.pixels))
-        if self._full:  # every seen cap's intersections at once, in its digit's base frame
-            ta = time.perf_counter()
-            C_palm, e_palm = ray_in_palm(T_meas, rays)
-            c_base = np.einsum("dji,dj->di", self._R_palm_base, C_palm - self._t_palm_base)
-            e_base = np.einsum("dji,dj->di", self._R_palm_base, e_palm)
-            e_base[~caps.seen] = np.nan  # no hits for a cap not seen
-            hits = surface_hits_each(c_base, e_base, self._profiles)
-            t_fingertip += time.perf_counter() - ta
-        for i, name in enumerate(DIGITS):
-            digit = hand.digits[i]
+        """The estimator's digits, filtered over time, as ``DigitPose`` (the estimate's
+        measured digits become the previous pose the next frame starts from)."""
+        predict = self._policy.predict_digits
+        # per digit: the DigitPose fields but the joints, which are computed for all together
+        found: list[tuple[DigitStatus, float, np.ndarray, np.ndarray, float, float, int]] = []
+        for i, est in enumerate(estimate.digits):
             px = caps.pixels[i].copy()
-            if name == "thumb" and not self._full:
-                found.append((DigitStatus.FIXED, 0.0, px, self._thumb.copy(), {}))
-                continue
-            measured = None
-            if caps.seen[i]:
-                ta = time.perf_counter()
-                if self._full:
-                    est = estimate_on_surface(
-                        digit,
-                        self._profiles.profiles[i],
-                        C_palm,
-                        e_palm[i],
-                        self._continuity_guess(i, ts),
-                        start_rad=self._fit_start(i),
-                        hits=hits[i],
-                    )
-                    if est.gap_mm <= opts.max_gap_mm:
-                        self._branch_update(i, est, ts)
-                    tb = time.perf_counter()
-                    gap, quality, raw = est.gap_mm, est.geometry, est.angles_rad
-                    residual, iterations = est.gap_mm, 0
-                else:
-                    C, e = ray_in_palm(T_meas, rays[i])
-                    hit = nearest_on_trajectory(C, e, self._trajectories[i])
-                    tb = time.perf_counter()
-                    result = solve_ccd(digit, hit.point_palm, self._angles[i], options=opts.ccd)
-                    gap, quality, raw = hit.gap_mm, 1.0, result.angles_rad
-                    residual, iterations = result.residual_mm, result.iterations
-                tc = time.perf_counter()
-                t_fingertip += tb - ta
-                t_ik += tc - tb
-                if gap <= opts.max_gap_mm:
-                    measured = (raw, gap, quality, residual, iterations)
-            if measured is not None:
-                raw, gap, quality, residual, iterations = measured
-                angles = self._filtered(i, raw, ts)
-                confidence = (
-                    float(caps.confidence[i])
-                    * quality
-                    * palm_weight
-                    * math.exp(-((gap / (0.25 * opts.max_gap_mm)) ** 2))
+            if est is not None and est.status is DigitStatus.FIXED:
+                found.append(
+                    (est.status, est.confidence, px, est.angles_rad, math.nan, math.nan, 0)
                 )
+                continue
+            if est is not None:
+                angles = self._filtered(i, est.angles_rad, ts)
                 # no velocity across an acquisition: the pose before it is not this finger's
                 self._before[i] = self._angles[i] if self._tracked_last[i] else angles
                 self._angles[i] = angles
@@ -366,82 +311,40 @@ class Tracker:
                 found.append(
                     (
                         DigitStatus.SEEN,
-                        confidence,
+                        est.confidence,
                         px,
                         angles.copy(),
-                        {"gap_mm": gap, "ik_residual_mm": residual, "ik_iterations": iterations},
+                        est.gap_mm,
+                        est.ik_residual_mm,
+                        est.ik_iterations,
                     )
                 )
                 continue
             # not seen, or seen where the hand model cannot put it
-            if self._full:
-                c = opts.gaps.confidence(ts - self._last_seen_s[i]) * palm_weight
+            if predict:
+                c = self.options.gaps.confidence(ts - self._last_seen_s[i]) * palm_weight
                 status = DigitStatus.PREDICTED if c > 0.0 else DigitStatus.LOST
             else:
                 c, status = 0.0, DigitStatus.LOST
-            found.append((status, c, px if caps.seen[i] else _NAN2, self._angles[i].copy(), {}))
-        joints = hand.joint_points_palm(np.stack([f[3] for f in found]))  # (5, 4, 3)
+            px = px if caps.seen[i] else _NAN2
+            found.append((status, c, px, self._angles[i].copy(), math.nan, math.nan, 0))
+        joints = self.glove.hand.joint_points_palm(np.stack([f[3] for f in found]))  # (5, 4, 3)
         joints_camera = joints @ T_out[:3, :3].T + T_out[:3, 3]
-        digits = [
-            DigitPose(name, status, c, angles, joints[i], joints_camera[i], px, **extra)
-            for i, (name, (status, c, px, angles, extra)) in enumerate(
+        digits = tuple(
+            DigitPose(name, status, c, angles, joints[i], joints_camera[i], px, gap, res, it)
+            for i, (name, (status, c, px, angles, gap, res, it)) in enumerate(
                 zip(DIGITS, found, strict=True)
             )
-        ]
-        timings["fingertip_ms"] = t_fingertip * 1e3
-        timings["ik_ms"] = t_ik * 1e3
-        self._tracked_last = np.array([d.status is DigitStatus.SEEN for d in digits])
-        return tuple(digits)
-
-    def _continuity_guess(self, i: int, ts: float) -> np.ndarray:
-        """Where digit i should be now: its (abduction, θ2) carried at their velocity by
-        the branch predictor (``tracking.BranchPredictor``), the other joints as last
-        frame's (only abduction and θ2 choose between intersections).
-
-        Where a cap's image path folds back (an extended and a curled finger project to
-        one pixel), the two intersections meet and part again; which one the finger took
-        is told by its velocity, not its position: the nearest to the last pose is a coin
-        toss at the fold. At the fold the ray grazes the surface and the measured angles
-        are poor, so the velocity is the predictor's, which weights each frame by its
-        geometry, not last frame's difference.
-        """
-        if not self._tracked_last[i]:
-            self._branches[i].reset()  # no velocity across an acquisition
-            return self._angles[i]
-        pred = self._branches[i].predict(ts)
-        if pred is None:
-            return self._angles[i]
-        lim = self.glove.hand.digits[i].limits_rad
-        guess = self._angles[i].copy()
-        # only the abduction and θ2 are read (estimate_on_surface); clamped like the angles
-        guess[0] = min(max(float(pred[0]), lim[0, 0]), lim[0, 1])
-        guess[2] = min(max(float(pred[1]), lim[2, 0]), lim[2, 1])
-        return guess
-
-    def _fit_start(self, i: int) -> np.ndarray:
-        """Where digit i's local fit starts when its ray meets no intersection: last
-        frame's (filtered) angles plus ``VELOCITY_GUESS_GAIN`` of their velocity. Along a
-        ray that misses the surface the fit stays near its start, so this must be as
-        steady as the output."""
-        if not self._tracked_last[i]:
-            return self._angles[i]
-        guess = self._angles[i] + VELOCITY_GUESS_GAIN * (self._angles[i] - self._before[i])
-        return self.glove.hand.digits[i].clamp(guess)
-
-    def _branch_update(self, i: int, est: SurfaceEstimate, ts: float) -> None:
-        """Fold digit i's measured (abduction, θ2) into its branch predictor, with the
-        noise its geometry implies."""
-        bs = self._branches[i].settings
-        std = (
-            bs.measurement_rad / max(est.geometry, bs.geometry_floor)
-            if est.solutions > 0
-            else bs.unintersected_rad
         )
-        self._branches[i].update(est.angles_rad[[0, 2]], ts, std)
+        timings["fingertip_ms"] = estimate.fingertip_s * 1e3
+        timings["ik_ms"] = estimate.ik_s * 1e3
+        self._tracked_last = np.array([d.status is DigitStatus.SEEN for d in digits])
+        return digits
 
     def _filtered(self, i: int, raw: np.ndarray, ts: float) -> np.ndarray:
-        """The full method's One Euro filter on digit i's angles (restarted after a gap)."""
-        if not (self._full and self.options.filters.enabled):
+        """The One Euro filter on digit i's angles, where the method's policy has one
+        (restarted after a gap)."""
+        if not (self._policy.angle_filter and self.options.filters.enabled):
             return raw
         f = self._angle_filters[i]
         if ts - self._last_seen_s[i] > self.options.gaps.predict_s:

@@ -13,10 +13,11 @@ EXIT_INPUT = 2
 
 
 def method_choices() -> list[str]:
-    """``--method`` values, the default (``full``) last."""
-    from imageglove.pipeline import Method
+    """``--method`` values: the registered estimators (``estimators.ESTIMATORS``), the
+    default (``full``) last."""
+    from imageglove.estimators import method_names
 
-    return [m.value for m in Method]
+    return method_names()
 
 
 class Parser(argparse.ArgumentParser):
