@@ -394,7 +394,7 @@ class SurfaceEstimate:
 #: open finger at PIP 10° and its mirror at 20°); this much cost per radian of flexion tips
 #: the choice toward the more open finger. Measured on two rendered sets of the four
 #: experiments: open-hand fingertip median 9.7 → 0.8 mm and p95 39 → 3.7 mm, fist and
-#: scissors unchanged (with ``estimators.full.VELOCITY_GUESS_GAIN`` 0.5).
+#: scissors unchanged (with ``pipeline.VELOCITY_GUESS_GAIN`` 0.5).
 OPEN_PRIOR = 0.3
 
 #: Crossing sine at and above which a ray–surface intersection counts as well conditioned.
