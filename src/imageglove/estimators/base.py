@@ -6,6 +6,10 @@ into each digit's joint angles. ``pipeline.Tracker`` does everything around it t
 way for every method: detection, the palm, the temporal filter and the ``HandPose``. What
 differs between methods over time, the estimator declares in its ``policy``
 (``TrackingPolicy``); the tracker reads it once, when it is built.
+
+The records that pass between the tracker and an estimator every frame (``Observations``,
+``Previous``, ``DigitEstimate``, ``Estimate``) are named tuples: as immutable as a frozen
+dataclass, and as cheap to build as the plain tuples the tracker used before.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, NamedTuple, Protocol
 
 import numpy as np
 
@@ -54,8 +58,7 @@ class TrackingPolicy:
     predict_digits: bool = False
 
 
-@dataclass(frozen=True)
-class Observations:
+class Observations(NamedTuple):
     """One frame's measurements, as an estimator reads them.
 
     ``timestamp_s`` the frame's time (seconds); ``T_camera_palm`` (4, 4) mm, the palm pose
@@ -72,8 +75,7 @@ class Observations:
     palm_weight: float
 
 
-@dataclass(frozen=True)
-class Previous:
+class Previous(NamedTuple):
     """What the tracker reported before this frame, per digit (``hand.DIGITS`` order).
 
     ``angles_rad`` (5, 4) radians, the last reported angles (the warm start);
@@ -88,8 +90,7 @@ class Previous:
     tracked: np.ndarray
 
 
-@dataclass(frozen=True)
-class DigitEstimate:
+class DigitEstimate(NamedTuple):
     """One digit measured in one frame (or held by the method, ``FIXED``).
 
     ``status`` ``SEEN`` or ``FIXED``; ``confidence`` 0–1 (``seen_confidence``);
@@ -107,8 +108,7 @@ class DigitEstimate:
     ik_iterations: int = 0
 
 
-@dataclass(frozen=True)
-class Estimate:
+class Estimate(NamedTuple):
     """An estimator's answer for one frame: ``digits`` five ``DigitEstimate`` or None (not
     measured: the cap unseen, or seen where the hand model cannot put it), in
     ``hand.DIGITS`` order; ``fingertip_s`` and ``ik_s`` seconds spent finding the tips and
