@@ -79,7 +79,7 @@ def test_a_new_method_is_one_class_and_one_registry_line(monkeypatch: pytest.Mon
     monkeypatch.setitem(estimators.ESTIMATORS, "straight", StraightFingers)
     assert method_choices() == ["thesis", "straight", "full"]
     tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method="straight"))  # type: ignore[arg-type]
-    toy = tracker._estimator
+    toy = tracker.estimator
     assert isinstance(toy, StraightFingers) and toy.resets == 1
     assert tracker.marker_detector.track_partial is False  # the policy's, not the default's
 

@@ -24,6 +24,7 @@ from imageglove.estimators import (
     DEFAULT_METHOD,
     THESIS_THUMB_DEG,
     Estimate,
+    Estimator,
     Method,
     Observations,
     Previous,
@@ -186,6 +187,11 @@ class Tracker:
         self._palm_filter = PalmFilter(filters)
         self._angle_filters = [OneEuroFilter(filters.angles) for _ in DIGITS]
         self.reset()
+
+    @property
+    def estimator(self) -> Estimator:
+        """The method's estimator (``estimators.ESTIMATORS[options.method]``)."""
+        return self._estimator
 
     @property
     def marker_detector(self) -> MarkerDetector:
