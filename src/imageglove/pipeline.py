@@ -176,7 +176,10 @@ class Tracker:
         self._estimator = estimator_for(method)(camera, glove, self.options)
         self._policy = self._estimator.policy
         self._marker = MarkerDetector(
-            glove.marker, camera, track_partial=self._policy.partial_marker
+            glove.marker,
+            camera,
+            params=glove.marker_params,
+            track_partial=self._policy.partial_marker,
         )
         self._caps = CapDetector(lut_for(glove))
         self._workspace_palm = hand_workspace_palm(glove)
