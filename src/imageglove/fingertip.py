@@ -394,7 +394,7 @@ class SurfaceEstimate:
 #: open finger at PIP 10° and its mirror at 20°); this much cost per radian of flexion tips
 #: the choice toward the more open finger. Chosen on rendered sets of the four
 #: experiments: it removes the open hand's mirror-branch errors and leaves fist and
-#: scissors as they were (with ``pipeline.VELOCITY_GUESS_GAIN`` 0.5).
+#: scissors as they were (with ``estimators.full.VELOCITY_GUESS_GAIN`` 0.5).
 OPEN_PRIOR = 0.3
 
 #: Crossing sine at and above which a ray–surface intersection counts as well conditioned.
