@@ -400,6 +400,8 @@ def _colors_from(f: _Fields) -> ColorModel:
 
 
 def save_glove(glove: GloveProfile, path: str | Path) -> None:
+    """Write a profile ``load_glove`` reads back, after ``validate_glove``."""
+    validate_glove(glove, where=str(path))
     try:
         Path(path).write_text(glove_to_toml(glove), encoding="utf-8")
     except OSError as exc:
@@ -544,7 +546,7 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
                 cap_radius_mm=cap_r,
             )
         )
-    return GloveProfile(
+    glove = GloveProfile(
         hand=HandModel(handedness, tuple(digits)),  # type: ignore[arg-type]
         marker=marker,
         cap_colors_rgb=np.array(colors, dtype=np.uint8),
@@ -553,6 +555,8 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         wrist_palm_mm=wrist,
         colors=_colors_from(f.table_("colors")) if "colors" in data else None,
     )
+    validate_glove(glove, where=where)
+    return glove
 
 
 def load_glove(path: str | Path) -> GloveProfile:
@@ -567,3 +571,123 @@ def load_glove(path: str | Path) -> GloveProfile:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{p}: cannot read the glove profile ({exc})") from None
     return glove_from_toml(text, where=str(p))
+
+
+# --------------------------------------------------------------------------- validation
+
+#: Anatomical ranges (mm, palm-marker frame) ``validate_glove`` holds a profile to. Each
+#: is several times wider than any adult hand needs (``default_glove`` at 100–300 mm sits
+#: well inside), so only typing errors and wrong units fall outside.
+BASE_RANGE_MM = (-150.0, 150.0)  # each coordinate of a digit's first joint
+WRIST_RANGE_MM = (-250.0, 250.0)  # each coordinate of the wrist joint
+PALM_SIZE_RANGE_MM = (20.0, 250.0)  # palm width and length
+LINK_RANGE_MM = (3.0, 150.0)
+RADIUS_RANGE_MM = (2.0, 30.0)
+CAP_RADIUS_RANGE_MM = (2.0, 40.0)
+#: Coupling coefficients (radians based), and the most flexion1 may reach over θ2's range.
+COUPLING_RANGE = (-100.0, 100.0)
+COUPLING_DELTA_RANGE = (0.0, 3.0)
+FLEXION1_MAX_DEG = 180.0
+
+
+def validate_glove(glove: GloveProfile, *, where: str = "glove profile") -> None:
+    """Refuse a profile the tracker cannot use, naming the key and the allowed range.
+
+    Every command's profile passes here (``glove_from_toml``, ``save_glove``): lengths,
+    radii and positions within anatomical ranges (the constants above), couplings that keep
+    the first flexion joint within ±``FLEXION1_MAX_DEG`` over the second's range, and cap
+    colours the tracker can tell apart (``_check_cap_colors``).
+
+    Raises
+    ------
+    InputError
+        One line, e.g. ``glove.toml: digits.index.base_mm[0] = 1e+300 is outside
+        -150..150 mm``.
+    """
+
+    def within(key: str, values: Any, rng: tuple[float, float], unit: str = " mm") -> None:
+        a = np.atleast_1d(np.asarray(values, dtype=np.float64))
+        lo, hi = rng
+        for i, v in enumerate(a):
+            if not (math.isfinite(v) and lo <= v <= hi):
+                index = f"[{i}]" if np.ndim(values) > 0 else ""
+                raise InputError(f"{where}: {key}{index} = {v:g} is outside {lo:g}..{hi:g}{unit}")
+
+    within("hand_length_mm", glove.hand_length_mm, (100.0, 300.0))
+    within("palm_size_mm", glove.palm_size_mm, PALM_SIZE_RANGE_MM)
+    within("wrist_mm", glove.wrist_palm_mm, WRIST_RANGE_MM)
+    within("marker.size_mm", glove.marker.size_mm, (5.0, 500.0))
+    for d in glove.hand.digits:
+        key = f"digits.{d.name}"
+        T = np.asarray(d.T_palm_base, dtype=np.float64)
+        if not np.all(np.isfinite(T)):
+            raise InputError(f"{where}: {key}: base_mm and axes must be finite numbers")
+        within(f"{key}.base_mm", T[:3, 3], BASE_RANGE_MM)
+        within(f"{key}.lengths_mm", d.lengths_mm, LINK_RANGE_MM)
+        within(f"{key}.radius_mm", d.radius_mm, RADIUS_RANGE_MM)
+        within(f"{key}.cap_radius_mm", d.cap_radius_mm, CAP_RADIUS_RANGE_MM)
+        within(f"{key}.limits_deg", np.degrees(d.limits_rad).reshape(-1), (-180.0, 180.0), "°")
+        c = d.coupling
+        for name in ("alpha", "beta", "gamma"):
+            within(f"{key}.coupling.{name}", getattr(c, name), COUPLING_RANGE, "")
+        within(f"{key}.coupling.delta", c.delta, COUPLING_DELTA_RANGE, "")
+        t = np.linspace(d.limits_rad[2, 0], d.limits_rad[2, 1], 33)
+        f1 = np.degrees(c.flexion1(t))
+        worst = int(np.argmax(np.abs(f1)))
+        if abs(f1[worst]) > FLEXION1_MAX_DEG:
+            raise InputError(
+                f"{where}: {key}.coupling makes the first flexion joint {f1[worst]:.0f}° "
+                f"at {math.degrees(t[worst]):.0f}° of the second (allowed "
+                f"±{FLEXION1_MAX_DEG:g}°); check alpha, beta and gamma (radians)"
+            )
+    _check_cap_colors(glove, where)
+
+
+def _check_cap_colors(glove: GloveProfile, where: str) -> None:
+    """Caps the tracker can tell apart: no two ``[caps]`` colours alike; without a learned
+    ``[colors]`` model, ``color.build_lut``'s own gates (vivid enough, hues more than
+    2·``HUE_TOL_DEG`` apart); with one, each cap's learned mean colour labelled as that cap
+    rather than another."""
+    from imageglove.color import HUE_TOL_DEG, MIN_SATURATION, MIN_VALUE, _hsv, _hue_distance
+
+    rgb = glove.cap_colors_rgb
+    hexes = [_rgb_to_hex(c) for c in rgb]
+    for i in range(len(DIGITS)):
+        for j in range(i):
+            if hexes[i] == hexes[j]:
+                raise InputError(
+                    f"{where}: caps.{DIGITS[j]} and caps.{DIGITS[i]} are both {hexes[i]}; "
+                    "each cap needs its own colour"
+                )
+    if glove.colors is None:
+        hue, sat, val = _hsv(rgb)
+        for i, name in enumerate(DIGITS):
+            if sat[i] < MIN_SATURATION or val[i] < MIN_VALUE:
+                raise InputError(
+                    f"{where}: caps.{name} = {hexes[i]} is too grey or too dark for a cap "
+                    f"(saturation {sat[i]:.2f}, value {val[i]:.0f}; need >= "
+                    f"{MIN_SATURATION:g} and >= {MIN_VALUE:g}); choose a more vivid colour"
+                )
+        gap = 2.0 * HUE_TOL_DEG
+        for i in range(len(DIGITS)):
+            for j in range(i):
+                dh = float(_hue_distance(hue[i], hue[j]))
+                if dh <= gap:
+                    raise InputError(
+                        f"{where}: caps.{DIGITS[j]} = {hexes[j]} and caps.{DIGITS[i]} = "
+                        f"{hexes[i]} are {dh:.0f}° apart in hue; caps need hues more than "
+                        f"{gap:g}° apart to be told apart (choose other colours, or learn "
+                        "them with 'imageglove calibrate colors')"
+                    )
+        return
+    caps = glove.colors.caps
+    for j, g in enumerate(caps):
+        own = float(g.log_density(g.mean))
+        for i, other in enumerate(caps):
+            if i != j and float(other.mahalanobis2(g.mean)) <= glove.colors.thresholds[i]:
+                if float(other.log_density(g.mean)) > own:
+                    raise InputError(
+                        f"{where}: colors.caps.{DIGITS[j]}'s own mean colour would be "
+                        f"labelled {DIGITS[i]}: the two learned caps overlap; recalibrate "
+                        "with 'imageglove calibrate colors' or use caps of other colours"
+                    )

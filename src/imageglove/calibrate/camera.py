@@ -24,7 +24,7 @@ import cv2
 import numpy as np
 
 from imageglove.calibrate.board import CalibrationBoard
-from imageglove.camera import CameraModel, save_camera
+from imageglove.camera import CameraFileFormat, CameraModel, save_camera
 from imageglove.errors import InputError
 
 #: Image files a folder argument contributes (case-insensitive suffixes).
@@ -812,6 +812,9 @@ def iter_image_files(paths: Sequence[Path]) -> Iterator[tuple[str, np.ndarray]]:
         yield p.name, read_gray(p)
 
 
-def write_camera_file(result: CameraCalibration, path: str | Path) -> None:
-    """Write the calibrated camera as an OpenCV FileStorage YAML (``load_camera`` reads it)."""
-    save_camera(result.camera, path)
+def write_camera_file(
+    result: CameraCalibration, path: str | Path, *, format: CameraFileFormat = "opencv"
+) -> None:
+    """Write the calibrated camera as OpenCV FileStorage YAML or ROS camera_info YAML
+    (``load_camera`` reads both)."""
+    save_camera(result.camera, path, format=format)

@@ -24,6 +24,7 @@ from imageglove.calibrate.camera import (
     iter_image_files,
     write_camera_file,
 )
+from imageglove.camera import CAMERA_FILE_FORMATS
 from imageglove.cli.common import camera_device, nonneg_float, positive_float, positive_int
 from imageglove.errors import InputError
 
@@ -61,6 +62,12 @@ def register(sub: Any) -> None:
         f"{default_board().spec()})",
     )
     p.add_argument("--out", type=Path, required=True, help="camera file to write (YAML)")
+    p.add_argument(
+        "--format",
+        choices=CAMERA_FILE_FORMATS,
+        default="opencv",
+        help="camera file layout: OpenCV FileStorage YAML (default) or ROS camera_info YAML",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument(
         "--views",
@@ -145,7 +152,7 @@ def run(a: argparse.Namespace) -> int:
             criteria=criteria,
             drop_outliers=a.drop_outliers,
         )
-    write_camera_file(result, a.out)
+    write_camera_file(result, a.out, format=a.format)
     if a.json:
         print(json.dumps(report_dict(result, a.out), indent=2))
     else:
