@@ -569,7 +569,7 @@ def load_camera(path: str | Path) -> CameraModel:
         )
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError) as exc:
+    except (cv2.error, SystemError, UnicodeError) as exc:
         raise InputError(
             f"{p}: not a readable OpenCV or ROS camera file ({_first_line(exc)})"
         ) from None
@@ -580,7 +580,7 @@ def load_camera(path: str | Path) -> CameraModel:
         if not root.isMap():
             raise InputError(f"{p}: not a camera file (no named fields at its top level)")
         fields = {k: _node_value(root.getNode(k)) for k in root.keys()}
-    except (cv2.error, SystemError) as exc:
+    except (cv2.error, SystemError, UnicodeError) as exc:
         raise InputError(
             f"{p}: not a readable OpenCV or ROS camera file ({_first_line(exc)})"
         ) from None

@@ -685,7 +685,8 @@ def _check_cap_colors(glove: GloveProfile, where: str) -> None:
         own = float(g.log_density(g.mean))
         for i, other in enumerate(caps):
             if i != j and float(other.mahalanobis2(g.mean)) <= glove.colors.thresholds[i]:
-                if float(other.log_density(g.mean)) > own:
+                theirs = float(other.log_density(g.mean))
+                if theirs > own or (theirs == own and i < j):  # ties go to the first cap
                     raise InputError(
                         f"{where}: colors.caps.{DIGITS[j]}'s own mean colour would be "
                         f"labelled {DIGITS[i]}: the two learned caps overlap; recalibrate "
