@@ -325,6 +325,58 @@ def test_fisheye_needs_four_coefficients(tmp_path: Path) -> None:
         load_camera(path)
 
 
+def test_fisheye_jacobian_matches_finite_differences(rng: np.random.Generator) -> None:
+    p = points_in_view(rng, n=20, half_angle_deg=60.0)
+    uv, J = FISHEYE.project_with_jacobian(p)
+    np.testing.assert_allclose(uv, FISHEYE.project(p), atol=1e-12)
+    eps = 1e-6
+    for c in range(6):
+        step = np.zeros(6)
+        step[c] = eps
+        R, _ = cv2.Rodrigues(step[:3])
+        moved = FISHEYE.project(p @ R.T + step[3:])
+        np.testing.assert_allclose((moved - uv) / eps, J[:, :, c], rtol=1e-4, atol=1e-3)
+
+
+def test_marker_pose_through_a_fisheye_lens() -> None:
+    from imageglove.glove import MarkerSpec
+    from imageglove.marker import estimate_pose
+
+    spec = MarkerSpec(size_mm=40.0)
+    R, _ = cv2.Rodrigues(np.array([0.3, -0.5, 0.2]))
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [150.0, -90.0, 320.0]  # far off-axis, where fisheye matters
+    corners = FISHEYE.project(spec.object_points() @ R.T + T[:3, 3])
+    pose = estimate_pose(corners, spec, FISHEYE)
+    np.testing.assert_allclose(pose.T_camera_palm[:3, 3], T[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(pose.T_camera_palm[:3, :3], R, atol=1e-8)
+    assert pose.reprojection_error_px < 1e-6
+
+
+@pytest.mark.slow
+def test_tracking_through_a_fisheye_lens() -> None:
+    """A glove rendered through a fisheye lens tracks to about a millimetre; the same
+    numbers read as a pinhole lens (what main did with a fisheye file) miss by cm."""
+    from imageglove.bench import render_sequence, track_sequence
+    from imageglove.evaluation import score
+    from imageglove.glove import default_glove
+    from imageglove.io.posestream import stream_from_records
+    from imageglove.pipeline import Method
+
+    K_wide = np.array([[330.0, 0, 319.5], [0, 330.0, 239.5], [0, 0, 1]])
+    D = np.array([0.05, -0.02, 0.004, -0.001])
+    fisheye = CameraModel(K_wide, D, 640, 480, "fisheye")
+    glove = default_glove()
+    seq = render_sequence("open", fisheye, glove, frames=6, seed=0, distance_mm=300)
+    truth = stream_from_records(seq.truth)
+    right = score(stream_from_records(track_sequence(seq, fisheye, glove, Method.FULL)), truth)
+    wrong = CameraModel(K_wide, D, 640, 480)
+    bad = score(stream_from_records(track_sequence(seq, wrong, glove, Method.FULL)), truth)
+    assert right["palm_translation_error_mm_median"] < 1.0
+    assert right["fingertip_error_mm_median"] < 3.0
+    assert bad["fingertip_error_mm_median"] > 10 * right["fingertip_error_mm_median"]
+
+
 # ----------------------------------------------------------------------------- CLI
 
 

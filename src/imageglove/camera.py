@@ -15,6 +15,8 @@ focal lengths in pixels and a lens model that does not fold the image over.
 
 from __future__ import annotations
 
+import json
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -150,6 +152,24 @@ class CameraModel:
             uv[:, 0] = self.fx * p[:, 0] / z + self.cx
             uv[:, 1] = self.fy * p[:, 1] / z + self.cy
         return uv[0] if single else uv
+
+    def project_with_jacobian(self, points_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels of (N, 3) camera-frame points (mm) and their Jacobian (N, 2, 6) with
+        respect to a pose perturbation ``(rvec, tvec)`` at zero (``cv2.projectPoints``'
+        first six columns; ``cv2.fisheye.projectPoints``' om and T columns)."""
+        p = np.ascontiguousarray(np.asarray(points_camera, dtype=np.float64).reshape(-1, 3))
+        n = p.shape[0]
+        if self.model == "fisheye":
+            uv, J = cv2.fisheye.projectPoints(
+                p.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), self.camera_matrix, self.dist_coeffs
+            )
+            J6 = J[:, 8:14]  # columns: f (2), c (2), k (4), om (3), T (3), alpha
+        else:
+            uv, J = cv2.projectPoints(
+                p, np.zeros(3), np.zeros(3), self.camera_matrix, self.dist_coeffs
+            )
+            J6 = J[:, :6]
+        return uv.reshape(n, 2), J6.reshape(n, 2, 6)
 
     def normalized(self, pixels: np.ndarray) -> np.ndarray:
         """Undistorted normalised image coordinates (x/z, y/z) of pixels, shape (N, 2)."""
@@ -387,30 +407,6 @@ def _norm_key(key: str) -> str:
     return key.replace("_", "").replace("-", "").lower()
 
 
-def _node_value(node: Any, depth: int = 0) -> Any:
-    """A FileStorage node as plain Python: dict, list, float, str, an ndarray for an
-    ``opencv-matrix``, or None for what a camera file never holds."""
-    if depth > 6:
-        return None
-    if node.isMap():
-        keys = list(node.keys())
-        if "dt" in keys and "data" in keys:
-            try:
-                m = node.mat()
-            except (cv2.error, SystemError, ValueError):
-                m = None
-            if m is not None:
-                return np.asarray(m)
-        return {k: _node_value(node.getNode(k), depth + 1) for k in keys}
-    if node.isSeq():
-        return [_node_value(node.at(i), depth + 1) for i in range(node.size())]
-    if node.isInt() or node.isReal():
-        return float(node.real())
-    if node.isString():
-        return str(node.string())
-    return None
-
-
 def _numbers(value: Any, where: str, key: str) -> np.ndarray:
     """A matrix field's numbers, flattened: an ``opencv-matrix``, a ROS ``{rows, cols,
     data}`` table, a (nested) list of numbers."""
@@ -542,6 +538,161 @@ def _lens_model(name: Any, fisheye_flag: Any, n_coeffs: int, where: str) -> Lens
     return model
 
 
+#: Most values (numbers, strings, list items, table entries) a camera file may hold.
+_MAX_FILE_VALUES = 20000
+
+
+class _Budget:
+    """Counts the values a file's tree expands to: YAML aliases can make a small file
+    reference itself or grow exponentially."""
+
+    def __init__(self, where: str) -> None:
+        self.left, self.where = _MAX_FILE_VALUES, where
+
+    def take(self, depth: int) -> None:
+        self.left -= 1
+        if self.left < 0 or depth > 16:
+            raise InputError(
+                f"{self.where}: too large or too deeply nested for a camera file; "
+                "is this the right file?"
+            )
+
+
+def _plain(value: Any, budget: _Budget, depth: int = 0) -> Any:
+    """A parsed tree as dicts, lists, floats and strings only (numbers and booleans as
+    float; whatever else a YAML file may hold, such as dates, as its text)."""
+    budget.take(depth)
+    if isinstance(value, dict):
+        return {str(k): _plain(v, budget, depth + 1) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v, budget, depth + 1) for v in value]
+    if isinstance(value, bool | int | float):
+        return float(value)
+    if value is None or isinstance(value, str):
+        return value
+    return str(value)
+
+
+def _yaml_loader() -> Any:
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        """YAML as OpenCV and ROS write it: ``!!opencv-matrix`` tables, floats such as
+        ``1e-05`` (YAML 1.2; 1.1 wants a dot), no other tags."""
+
+    def mapping(loader: Any, node: Any) -> Any:
+        return loader.construct_mapping(node, deep=True)
+
+    for tag in ("opencv-matrix", "opencv-nd-matrix"):
+        Loader.add_constructor(f"tag:yaml.org,2002:{tag}", mapping)
+    Loader.add_implicit_resolver(
+        "tag:yaml.org,2002:float",
+        re.compile(r"^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?$"),
+        list("-+0123456789."),
+    )
+    return Loader
+
+
+def _parse_yaml(text: str, where: str) -> Any:
+    import yaml
+
+    # OpenCV's first line, "%YAML:1.0", is its own spelling of a YAML directive.
+    lines = text.split("\n", 1)
+    if lines[0].startswith("%YAML:"):
+        text = "\n" + (lines[1] if len(lines) > 1 else "")
+    try:
+        return yaml.load(text, Loader=_yaml_loader())  # noqa: S506 - a SafeLoader
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise InputError(f"{where}: not a readable YAML camera file ({problem}{at})") from None
+    except (RecursionError, ValueError, OverflowError) as exc:
+        raise InputError(
+            f"{where}: not a readable YAML camera file ({type(exc).__name__})"
+        ) from None
+
+
+def _xml_value(el: Any) -> Any:
+    """An OpenCV FileStorage XML element as plain data: a table for ``opencv-matrix``
+    and nested elements, a list for ``<_>`` items or several numbers, else a number
+    or a string."""
+    children = list(el)
+    if children:
+        if all(c.tag == "_" for c in children):
+            return [_xml_value(c) for c in children]
+        return {c.tag: _xml_value(c) for c in children}
+    tokens = (el.text or "").split()
+    values: list[Any] = []
+    for t in tokens:
+        try:
+            values.append(float(t))
+        except ValueError:
+            return (el.text or "").strip().strip('"')
+    if el.get("type_id") is None and len(values) == 1:
+        return values[0]
+    return values
+
+
+def _parse_xml(text: str, where: str) -> Any:
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(text)
+    except (ET.ParseError, ValueError, RecursionError) as exc:
+        raise InputError(f"{where}: not a readable XML camera file ({_first_line(exc)})") from None
+    return {c.tag: _xml_value(c) for c in root}
+
+
+def _parse_json(text: str, where: str) -> Any:
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError, ValueError) as exc:
+        raise InputError(f"{where}: not a readable JSON camera file ({_first_line(exc)})") from None
+
+
+def read_camera_fields(path: str | Path) -> dict[str, Any]:
+    """The top-level fields of a camera file (YAML, XML or JSON, told apart by content
+    as OpenCV does), as plain data.
+
+    Read in Python, not with ``cv2.FileStorage``: its parser corrupts the heap on some
+    damaged files (glibc then aborts the process on a later ``free``).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(
+            f"{p}: camera file not found; pass --calibration with an OpenCV or ROS "
+            "camera file, or run 'imageglove calibrate camera'"
+        )
+    try:
+        size = p.stat().st_size
+        if size > MAX_CAMERA_FILE_BYTES:
+            raise InputError(
+                f"{p}: {size} bytes is too big for a camera file (at most "
+                f"{MAX_CAMERA_FILE_BYTES} bytes); is this the right file?"
+            )
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read the camera file ({exc.strerror})") from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a text file, so not a camera file") from None
+    head = text.lstrip()
+    where = str(p)
+    if head.startswith("<"):
+        tree = _parse_xml(text, where)
+    elif head.startswith("{"):
+        tree = _parse_json(text, where)
+    else:
+        tree = _parse_yaml(text, where)
+    if not isinstance(tree, dict):
+        raise InputError(f"{p}: not a camera file (no named fields at its top level)")
+    fields = _plain(tree, _Budget(where))
+    assert isinstance(fields, dict)
+    return fields
+
+
 def load_camera(path: str | Path) -> CameraModel:
     """Read and validate a camera file: OpenCV FileStorage (YAML/XML/JSON, current and
     older key names) or ROS camera_info YAML.
@@ -552,41 +703,7 @@ def load_camera(path: str | Path) -> CameraModel:
         The file is missing, unreadable, lacks a field, or describes a camera no tracker
         could use (``validate_camera``); one line naming the file and key.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(
-            f"{p}: camera file not found; pass --calibration with an OpenCV or ROS "
-            "camera file, or run 'imageglove calibrate camera'"
-        )
-    try:
-        size = p.stat().st_size
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read the camera file ({exc.strerror})") from None
-    if size > MAX_CAMERA_FILE_BYTES:
-        raise InputError(
-            f"{p}: {size} bytes is too big for a camera file (at most "
-            f"{MAX_CAMERA_FILE_BYTES} bytes); is this the right file?"
-        )
-    try:
-        fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except (cv2.error, SystemError, UnicodeError) as exc:
-        raise InputError(
-            f"{p}: not a readable OpenCV or ROS camera file ({_first_line(exc)})"
-        ) from None
-    try:
-        if not fs.isOpened():
-            raise InputError(f"{p}: not a readable OpenCV or ROS camera file")
-        root = fs.root()
-        if not root.isMap():
-            raise InputError(f"{p}: not a camera file (no named fields at its top level)")
-        fields = {k: _node_value(root.getNode(k)) for k in root.keys()}
-    except (cv2.error, SystemError, UnicodeError) as exc:
-        raise InputError(
-            f"{p}: not a readable OpenCV or ROS camera file ({_first_line(exc)})"
-        ) from None
-    finally:
-        fs.release()
-    return camera_from_fields(fields, where=str(p))
+    return camera_from_fields(read_camera_fields(path), where=str(Path(path)))
 
 
 def save_camera(

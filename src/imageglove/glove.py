@@ -497,10 +497,9 @@ def glove_from_toml(text: str, where: str = "glove profile") -> GloveProfile:
         base = d.vector("base_mm", 3)
         x, z = d.vector("axis_x", 3), d.vector("axis_z", 3)
         for key, v in (("axis_x", x), ("axis_z", z)):
-            if abs(np.linalg.norm(v) - 1.0) > 1e-3:
-                raise InputError(
-                    f"{d.where}.{key}: must be a unit vector (length {np.linalg.norm(v):.4f})"
-                )
+            length = math.hypot(*v)  # no overflow warning for 1e300
+            if abs(length - 1.0) > 1e-3:
+                raise InputError(f"{d.where}.{key}: must be a unit vector (length {length:.4g})")
         if abs(float(np.dot(x, z))) > 1e-3:
             raise InputError(
                 f"{d.where}: axis_x and axis_z must be perpendicular "

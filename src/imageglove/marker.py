@@ -387,14 +387,7 @@ def estimate_pose(
     """
     corners = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
     object_points = spec.object_points()
-    _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-        object_points,
-        corners,
-        camera.camera_matrix,
-        camera.dist_coeffs,
-        flags=cv2.SOLVEPNP_IPPE_SQUARE,
-    )
-    poses = [_transform(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
+    poses = _square_poses(corners, spec, camera)
     points_camera = np.concatenate([object_points @ T[:3, :3].T + T[:3, 3] for T in poses])
     residual = camera.project(points_camera).reshape(len(poses), 4, 2) - corners
     errors = np.sqrt(np.mean(np.sum(residual * residual, axis=2), axis=1))
@@ -1644,6 +1637,11 @@ def _project_jacobian(
     perturbation ``(ω, v)`` of the pose that turns it by ``ω`` about ``pivot`` (3,) (the
     camera's origin when None) and moves it by ``v``: ``p ← exp(ω) (p - c) + c + v``;
     distortion included. Columns 3:6 are ``∂π/∂p``."""
+    if camera.is_fisheye:
+        uv, J = camera.project_with_jacobian(p_camera)
+        if pivot is not None:
+            J[:, :, :3] += J[:, :, 3:] @ _skew(pivot)
+        return uv, J
     uv, J = cv2.projectPoints(
         np.ascontiguousarray(p_camera),
         np.zeros(3),
@@ -1911,6 +1909,17 @@ def _square_poses(
     corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel
 ) -> list[np.ndarray]:
     """Both ``SOLVEPNP_IPPE_SQUARE`` poses (4, 4) of the marker's four corners."""
+    if camera.is_fisheye:
+        # solvePnP knows only the pinhole lens: solve on the undistorted normalised
+        # corners (what solvePnP itself does with a pinhole's distortion).
+        _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            spec.object_points(),
+            np.ascontiguousarray(camera.normalized(corners_px)),
+            np.eye(3),
+            None,
+            flags=cv2.SOLVEPNP_IPPE_SQUARE,
+        )
+        return [_transform(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
     _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
         spec.object_points(),
         np.ascontiguousarray(corners_px, dtype=np.float64),

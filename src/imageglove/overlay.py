@@ -29,9 +29,21 @@ def annotate(
     T = pose.T_camera_palm
     if T is not None:
         rvec, _ = cv2.Rodrigues(T[:3, :3])
-        cv2.drawFrameAxes(
-            out, camera.camera_matrix, camera.dist_coeffs, rvec, T[:3, 3], glove.marker.size_mm, 2
-        )
+        if camera.is_fisheye:  # drawFrameAxes projects with the pinhole model only
+            axes = np.vstack([np.zeros(3), np.eye(3) * glove.marker.size_mm])
+            a = camera.project(axes @ T[:3, :3].T + T[:3, 3])
+            for k, bgr in enumerate([(0, 0, 255), (0, 255, 0), (255, 0, 0)]):
+                cv2.line(out, _pt(a[0]), _pt(a[k + 1]), bgr, 2, cv2.LINE_AA)
+        else:
+            cv2.drawFrameAxes(
+                out,
+                camera.camera_matrix,
+                camera.dist_coeffs,
+                rvec,
+                T[:3, 3],
+                glove.marker.size_mm,
+                2,
+            )
         joints = glove.hand.joint_points_palm(pose.angles_rad())  # (5, 4, 3)
         wrist = glove.wrist_palm_mm
         pts = np.concatenate([joints.reshape(-1, 3), wrist[None]])
