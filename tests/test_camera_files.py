@@ -529,3 +529,39 @@ def test_random_bytes_are_never_a_traceback(blob: bytes, tmp_path_factory) -> No
         load_camera(path)
     except InputError as exc:
         assert "\n" not in str(exc)
+
+
+def _laughs() -> str:
+    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    for k in range(1, 9):
+        lines.append(f"a{k}: &a{k} [" + ", ".join([f"*a{k - 1}"] * 9) + "]")
+    return "\n".join(lines) + "\ncamera_matrix: *a8\n"
+
+
+@pytest.mark.parametrize(
+    "text, says",
+    [
+        ('<?xml version="1.0"?><opencv_storage>' + "<a>" * 5000 + "</a>" * 5000
+         + "</opencv_storage>", "not a readable XML camera file"),
+        ("[" * 100000, "not a readable YAML camera file"),
+        ('{"K": ' + "[" * 50000 + "]" * 50000 + "}", "not a readable JSON camera file"),
+        ("a: &a [*a, *a]\ncamera_matrix: *a\n", "too large or too deeply nested"),
+        (_laughs(), "too large or too deeply nested"),
+        ("camera_matrix: !!python/object/apply:os.system ['true']\n", "not a readable YAML"),
+        ("%YAML:1.0\n---\na: 1\n---\nb: 2\n", "not a readable YAML"),
+    ],
+    ids=["deep_xml", "deep_yaml", "deep_json", "self_alias", "billion_laughs", "python_tag",
+         "two_documents"],
+)  # fmt: skip
+def test_hostile_files_are_refused_quickly(tmp_path: Path, text: str, says: str) -> None:
+    path = tmp_path / "cam.yaml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=says):
+        load_camera(path)
+
+
+def test_a_huge_file_is_not_read(tmp_path: Path) -> None:
+    path = tmp_path / "cam.yaml"
+    path.write_bytes(b"#" * (2 << 20))
+    with pytest.raises(InputError, match="too big for a camera file"):
+        load_camera(path)

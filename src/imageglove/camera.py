@@ -15,6 +15,7 @@ focal lengths in pixels and a lens model that does not fold the image over.
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from dataclasses import dataclass, field
@@ -573,6 +574,7 @@ def _plain(value: Any, budget: _Budget, depth: int = 0) -> Any:
     return str(value)
 
 
+@functools.lru_cache(maxsize=1)
 def _yaml_loader() -> Any:
     import yaml
 
@@ -639,9 +641,9 @@ def _parse_xml(text: str, where: str) -> Any:
 
     try:
         root = ET.fromstring(text)
+        return {c.tag: _xml_value(c) for c in root}
     except (ET.ParseError, ValueError, RecursionError) as exc:
         raise InputError(f"{where}: not a readable XML camera file ({_first_line(exc)})") from None
-    return {c.tag: _xml_value(c) for c in root}
 
 
 def _parse_json(text: str, where: str) -> Any:
