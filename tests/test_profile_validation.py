@@ -179,6 +179,7 @@ BAD_PROFILES = [
         "more than 30° apart",
     ),
     (set_caps(TEXT, {"ring": "#808080"}), "caps.ring = #808080 is too grey or too dark"),
+    (set_caps(TEXT, {"ring": "#-1ff00"}), "caps.ring: must be a colour like"),  # not -1
     (
         set_digit(TEXT, "index", "coupling", COUPLING.format(alpha="1e300")),
         "digits.index.coupling.alpha = 1e\\+300 is outside -100..100",

@@ -278,7 +278,7 @@ def default_glove(
 
 def _hex_to_rgb(text: str) -> tuple[int, int, int]:
     t = text.strip().lstrip("#")
-    if len(t) != 6:
+    if len(t) != 6 or not all(c in "0123456789abcdefABCDEF" for c in t):  # int() takes "-1"
         raise ValueError(text)
     return int(t[0:2], 16), int(t[2:4], 16), int(t[4:6], 16)
 
