@@ -31,6 +31,8 @@ from imageglove.color import (
     label_image,
     lut_for,
 )
+from imageglove.colorspace import hsv_from_rgb, hue_distance_deg
+from imageglove.geometry import apply_inverse_transform, apply_transform, ray_plane_intersection
 from imageglove.glove import THESIS_CAP_COLORS, GloveProfile, MarkerSpec, default_glove
 from imageglove.hand import DIGITS
 from imageglove.io.sources import Frame
@@ -48,20 +50,20 @@ from imageglove.pipeline import hand_box, hand_workspace_palm
 # docs/doctor.md gives the measurements behind each of these.
 
 #: Mean luminance (BT.601 luma, 0-255) below which the frame is too dark: on the synthetic
-#: glove the caps' shaded sides fall under the colour table's value gate (50) and are lost
-#: below a mean of about 35 (exposure 0.3: 72 % of caps seen; 0.35, mean 40: all).
+#: glove the caps' shaded sides fall under the colour table's value gate (50) and caps are
+#: lost below a mean of about 35.
 DARK_FAIL_LUMA = 35.0
 DARK_WARN_LUMA = 50.0
 #: A pixel is clipped when any channel reaches this; crushed when its luma is at most
 #: ``CRUSHED_LUMA`` (where sensor noise decides its hue).
 CLIPPED_LEVEL = 250
 CRUSHED_LUMA = 16
-#: Fractions of the frame clipped white: a good synthetic frame clips 0.6 %; exposure 1.4
-#: clips 9 % (white paper and light cloth), 2.0 40 %, 2.5 64 % (where the light blue and
-#: purple caps lose 55-70 % of their area to clipping).
+#: Fractions of the frame clipped white: a good synthetic frame clips almost nothing;
+#: overexposure clips the white paper and light cloth first (warn), and by half the frame
+#: the light blue and purple caps lose most of their area, and their hue, to clipping.
 CLIPPED_WARN_FRACTION = 0.05
 CLIPPED_FAIL_FRACTION = 0.50
-#: Fractions of the frame crushed black (exposure 0.2: 21 %, 0.4: 0.8 %).
+#: Fractions of the frame crushed black (where noise decides the hue).
 CRUSHED_WARN_FRACTION = 0.10
 CRUSHED_FAIL_FRACTION = 0.40
 #: Estimated sensor noise (grey levels) above which the set-up is in dim light at high gain:
@@ -75,9 +77,9 @@ CAST_FAIL_HUE_DEG = 15.0
 #: centre (the black square ends at 0.5; ArUco needs at least one cell of white beyond it).
 PAPER_RING = (0.56, 0.64)
 #: Marker side, pixels per cell of the printed grid (a 4x4 marker has 6 cells a side). On
-#: the synthetic open hand (default camera, 40 mm marker) the rotation error's 95th
-#: percentile is 0.2-0.45° down to 29 px (4.9 px a cell, 800 mm), 0.7-1.5° at 24-27 px and
-#: 11° at 20 px (mirror flips); all five caps are seen down to 29 px, 72 % at 24 px.
+#: the synthetic open hand the palm's rotation stays within a degree down to about 5 px a
+#: cell and the caps are all seen; below about 3.3 px a cell the pose's mirror solution
+#: wins and caps are lost.
 MARKER_WARN_PX_PER_CELL = 5.0
 MARKER_FAIL_PX_PER_CELL = 3.3
 #: Tilt (degrees) of the marker's normal from the line of sight above which it is
@@ -87,7 +89,7 @@ TILT_WARN_DEG = 60.0
 BORDER_MARGIN_FRACTION = 0.05
 #: A cap is small when its eroded area is below this share of the area a cap of the
 #: profile's radius would have at the marker's distance (eroded the same way; the synthetic
-#: open hand gives 0.75-1.3).
+#: open hand's caps are near 1).
 CAP_SMALL_RATIO = 0.3
 #: ...and large when above this multiple of it (a region of the cap's colour round it).
 CAP_LARGE_RATIO = 4.0
@@ -720,7 +722,7 @@ def paper_color_bgr(
     xx, yy = np.meshgrid(g, g)
     ring = np.maximum(np.abs(xx), np.abs(yy)) >= PAPER_RING[0] * s
     p_palm = np.column_stack([xx[ring], yy[ring], np.zeros(int(ring.sum()))])
-    p_cam = p_palm @ pose.R_camera_palm.T + pose.t_camera_palm_mm
+    p_cam = apply_transform(pose.T_camera_palm, p_palm)
     if np.any(p_cam[:, 2] <= 0):
         return None
     uv = np.rint(camera.project(p_cam)).astype(int)
@@ -733,23 +735,6 @@ def paper_color_bgr(
     # A channel clipped on the paper reads low, so the cast is then a lower bound; with all
     # three clipped there is no colour left to read.
     return None if paper.min() >= CLIPPED_LEVEL else paper
-
-
-def _hue_deg(rgb: np.ndarray) -> np.ndarray:
-    """HSV hue (degrees, 0-360) of (K, 3) RGB values."""
-    c = np.asarray(rgb, dtype=np.float64)
-    mx, mn = c.max(axis=1), c.min(axis=1)
-    d = np.where(mx > mn, mx - mn, 1.0)
-    r, g, b = c[:, 0], c[:, 1], c[:, 2]
-    h = np.where(
-        mx == r, (g - b) / d % 6.0, np.where(mx == g, (b - r) / d + 2.0, (r - g) / d + 4.0)
-    )
-    return (60.0 * h) % 360.0
-
-
-def _hue_gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = np.abs(np.asarray(a) - np.asarray(b)) % 360.0
-    return np.minimum(d, 360.0 - d)
 
 
 def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check:
@@ -769,7 +754,7 @@ def check_color_cast(paper_bgr: np.ndarray | None, glove: GloveProfile) -> Check
     ratio = rgb / max(float(rgb.max()), 1e-6)
     ref = glove.cap_colors_rgb.astype(np.float64)
     shifted = np.minimum(ref * gains, 255.0)
-    shifts = _hue_gap(_hue_deg(shifted), _hue_deg(ref))
+    shifts = hue_distance_deg(hsv_from_rgb(shifted)[0], hsv_from_rgb(ref)[0])
     worst = int(np.argmax(shifts))
     measured = {
         "paper_rgb": rgb,
@@ -1022,7 +1007,7 @@ def check_framing(pose: MarkerPose, glove: GloveProfile, camera: CameraModel) ->
         "bottom": float(h - 1 - c[:, 1].max()),
     }
     tips_palm = glove.hand.tips_palm(np.zeros((5, 4)))
-    p = tips_palm @ pose.R_camera_palm.T + pose.t_camera_palm_mm
+    p = apply_transform(pose.T_camera_palm, tips_palm)
     outside: list[str] = []
     sides: list[str] = []
     if np.all(p[:, 2] > 0):
@@ -1108,7 +1093,7 @@ def _near_miss(
     hue = hsv[..., 0].astype(np.float64) * (360.0 / 256.0)
     sat = hsv[..., 1].astype(np.float64) / 255.0
     val = hsv[..., 2].astype(np.float64)
-    gap = _hue_gap(hue, _hue_deg(ref_rgb[None])[:1])
+    gap = hue_distance_deg(hue, hsv_from_rgb(ref_rgb[None])[0][:1])
     free = labels == 0
     kinds = {
         "dark": free
@@ -1296,11 +1281,10 @@ def _palm_plane_points(pose: MarkerPose, pixels: np.ndarray, camera: CameraModel
     if not ok.any():
         return out
     rays = np.atleast_2d(camera.pixel_to_ray(pixels[ok]))
-    n, t = pose.R_camera_palm[:, 2], pose.t_camera_palm_mm
-    denom = rays @ n
-    s = np.divide(float(n @ t), denom, out=np.full(len(denom), np.nan), where=np.abs(denom) > 1e-6)
-    p_cam = rays * s[:, None]
-    out[ok] = (p_cam - t) @ pose.R_camera_palm
+    p_cam = ray_plane_intersection(
+        np.zeros(3), rays, pose.t_camera_palm_mm, pose.R_camera_palm[:, 2]
+    )
+    out[ok] = apply_inverse_transform(pose.T_camera_palm, p_cam)
     return out
 
 

@@ -36,10 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from imageglove.geometry import quat_xyzw_from_matrix
 from imageglove.glove import GloveProfile
-from imageglove.hand import DIGITS, JOINT_NAMES, Handedness
+from imageglove.hand import DIGITS, Handedness
 from imageglove.streams import LiveOutput, SinkStats
-from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message, quat_xyzw
+from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message
 
 #: The VMC protocol's usual receiving port (Marionettes, VSeeFace's receiver).
 VMC_PORT = 39539
@@ -197,7 +198,7 @@ def local_rotations_unity(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
 
 def local_quats_xyzw(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
     """(5, 3, 4) the local rotations as unit quaternions x y z w (Unity's order), w ≥ 0."""
-    return quat_xyzw(local_rotations_unity(vh, angles_rad))
+    return quat_xyzw_from_matrix(local_rotations_unity(vh, angles_rad))
 
 
 def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[bytes]:
@@ -210,18 +211,6 @@ def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[
         msgs.append(encode_message("/VMC/Ext/Bone/Pos", (name, *pos, *quat), types="sfffffff"))
     msgs.append(encode_message("/VMC/Ext/OK", (1,), types="i"))
     return msgs
-
-
-def record_angles_rad(record: dict[str, Any]) -> np.ndarray:
-    """(5, 4) radians from a pose-stream record's ``joints_deg``; NaN where null."""
-    out = np.full((5, 4), np.nan)
-    for i, name in enumerate(DIGITS):
-        joints = record["digits"][name]["joints_deg"]
-        for k, j in enumerate(JOINT_NAMES[name]):
-            v = joints.get(j)
-            if v is not None:
-                out[i, k] = math.radians(float(v))
-    return out
 
 
 class VmcSink:
@@ -261,7 +250,7 @@ class VmcSink:
         return self._udp.address
 
     def send(self, out: LiveOutput) -> None:
-        angles = record_angles_rad(out.record)
+        angles = out.pose.angles_rad()
         ok = np.all(np.isfinite(angles), axis=1)
         self._angles[ok] = angles[ok]
         msgs = vmc_messages(self.hand, self._angles, time_s=time.perf_counter() - self._t0)
