@@ -684,7 +684,8 @@ def _check_cap_colors(glove: GloveProfile, where: str) -> None:
     ``[colors]`` model, ``color.build_lut``'s own gates (vivid enough, hues more than
     2·``HUE_TOL_DEG`` apart); with one, each cap's learned mean colour labelled as that cap
     rather than another."""
-    from imageglove.color import HUE_TOL_DEG, MIN_SATURATION, MIN_VALUE, _hsv, _hue_distance
+    from imageglove.color import HUE_TOL_DEG, MIN_SATURATION, MIN_VALUE
+    from imageglove.colorspace import hsv_from_rgb, hue_distance_deg
 
     rgb = glove.cap_colors_rgb
     hexes = [_rgb_to_hex(c) for c in rgb]
@@ -696,7 +697,7 @@ def _check_cap_colors(glove: GloveProfile, where: str) -> None:
                     "each cap needs its own colour"
                 )
     if glove.colors is None:
-        hue, sat, val = _hsv(rgb)
+        hue, sat, val = hsv_from_rgb(rgb)
         for i, name in enumerate(DIGITS):
             if sat[i] < MIN_SATURATION or val[i] < MIN_VALUE:
                 raise InputError(
@@ -707,7 +708,7 @@ def _check_cap_colors(glove: GloveProfile, where: str) -> None:
         gap = 2.0 * HUE_TOL_DEG
         for i in range(len(DIGITS)):
             for j in range(i):
-                dh = float(_hue_distance(hue[i], hue[j]))
+                dh = float(hue_distance_deg(hue[i], hue[j]))
                 if dh <= gap:
                     raise InputError(
                         f"{where}: caps.{DIGITS[j]} = {hexes[j]} and caps.{DIGITS[i]} = "
