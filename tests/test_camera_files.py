@@ -360,7 +360,7 @@ def test_tracking_through_a_fisheye_lens() -> None:
     from imageglove.bench import render_sequence, track_sequence
     from imageglove.evaluation import score
     from imageglove.glove import default_glove
-    from imageglove.io.posestream import stream_from_records
+    from imageglove.io.posestream import PoseStream
     from imageglove.pipeline import Method
 
     K_wide = np.array([[330.0, 0, 319.5], [0, 330.0, 239.5], [0, 0, 1]])
@@ -368,10 +368,10 @@ def test_tracking_through_a_fisheye_lens() -> None:
     fisheye = CameraModel(K_wide, D, 640, 480, "fisheye")
     glove = default_glove()
     seq = render_sequence("open", fisheye, glove, frames=6, seed=0, distance_mm=300)
-    truth = stream_from_records(seq.truth)
-    right = score(stream_from_records(track_sequence(seq, fisheye, glove, Method.FULL)), truth)
+    truth = PoseStream.from_truth(seq.truth)
+    right = score(PoseStream.from_poses(track_sequence(seq, fisheye, glove, Method.FULL)), truth)
     wrong = CameraModel(K_wide, D, 640, 480)
-    bad = score(stream_from_records(track_sequence(seq, wrong, glove, Method.FULL)), truth)
+    bad = score(PoseStream.from_poses(track_sequence(seq, wrong, glove, Method.FULL)), truth)
     assert right["palm_translation_error_mm_median"] < 1.0
     assert right["fingertip_error_mm_median"] < 3.0
     assert bad["fingertip_error_mm_median"] > 10 * right["fingertip_error_mm_median"]
