@@ -18,6 +18,7 @@ from imageglove.geometry import (
     closest_point_on_ray,
     closest_points_between_lines,
     compose_transforms,
+    frame_from_axes,
     invert_transform,
     is_rigid_transform,
     matrix_from_quat_xyzw,
@@ -26,10 +27,13 @@ from imageglove.geometry import (
     quat_xyzw_from_matrix,
     ray_in_frame,
     ray_plane_intersection,
+    rotate,
     rotation_angle_rad,
     rotvec_from_matrix,
+    skew,
     transform_from,
     transform_from_rotvec,
+    unit,
 )
 
 
@@ -162,6 +166,53 @@ def test_nearest_rotation(rng: np.random.Generator) -> None:
     assert float(rotation_angle_rad(drifted, R)) < 5e-3
     mirrored = nearest_rotation(np.diag([1.0, 1.0, -1.0]))  # a reflection: det -1
     assert np.linalg.det(mirrored) == pytest.approx(1.0)
+
+
+def test_unit_and_skew(rng: np.random.Generator) -> None:
+    v = rng.normal(size=(7, 3)) * rng.uniform(0.01, 100.0, size=(7, 1))
+    u = unit(v)
+    np.testing.assert_allclose(np.linalg.norm(u, axis=-1), 1.0, atol=1e-15)
+    np.testing.assert_allclose(np.cross(u, v), 0.0, atol=1e-12)  # same direction...
+    assert np.all(np.sum(u * v, axis=-1) > 0)  # ...not the opposite one
+    np.testing.assert_array_equal(unit(np.array([0.0, -3.0, 4.0])), [0.0, -0.6, 0.8])
+    a, b = v[0], v[1]
+    S = skew(a)
+    np.testing.assert_allclose(S @ b, np.cross(a, b), atol=1e-12)
+    np.testing.assert_array_equal(S, -S.T)
+    np.testing.assert_array_equal(
+        skew(np.array([1.0, 2.0, 3.0])), [[0, -3, 2], [3, 0, -1], [-2, 1, 0]]
+    )
+
+
+def test_frame_from_axes_known_values_and_gram_schmidt(rng: np.random.Generator) -> None:
+    # x along camera x, z hint with a part along x that is dropped: the identity
+    np.testing.assert_array_equal(
+        frame_from_axes(np.array([2.0, 0.0, 0.0]), [0.5, 0.0, 3.0]), np.eye(3)
+    )
+    # x down -y, z along +z: y = z × x = +x
+    R = frame_from_axes(np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    np.testing.assert_array_equal(R, [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    for _ in range(20):
+        x, hint = rng.normal(size=3) * 40.0, rng.normal(size=3)
+        R = frame_from_axes(x, hint)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
+        assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-14)
+        np.testing.assert_allclose(R[:, 0], x / np.linalg.norm(x), atol=1e-15)
+        assert float(R[:, 2] @ hint) > 0  # z on the hint's side
+        assert float(rotation_angle_rad(frame_from_axes(R[:, 0], R[:, 2]), R)) < 1e-15
+
+
+def test_rotate_one_vector_or_one_per_rotation(rng: np.random.Generator) -> None:
+    R = Rotation.random(5, random_state=rng).as_matrix()
+    v = rng.normal(size=(5, 3))
+    np.testing.assert_allclose(rotate(R, v), np.stack([R[i] @ v[i] for i in range(5)]), atol=1e-14)
+    one = rotate(R, v[0])
+    assert one.shape == (5, 3)
+    np.testing.assert_allclose(one, np.stack([R[i] @ v[0] for i in range(5)]), atol=1e-14)
+    np.testing.assert_allclose(rotate(R[0], v[0]), R[0] @ v[0], atol=1e-14)
+    # a quarter turn about z takes x to y
+    Rz = Rotation.from_rotvec([0.0, 0.0, math.pi / 2]).as_matrix()
+    np.testing.assert_allclose(rotate(Rz, np.array([1.0, 0.0, 0.0])), [0.0, 1.0, 0.0], atol=1e-15)
 
 
 # --------------------------------------------------------------------------- rigid transforms

@@ -136,6 +136,71 @@ def nearest_rotation(M: np.ndarray) -> np.ndarray:
     return Q
 
 
+def unit(v: np.ndarray) -> np.ndarray:
+    """Vectors scaled to length 1 along the last axis.
+
+    Parameters
+    ----------
+    v : (..., 3) float64, non-zero (any unit: the result has none)
+
+    Returns
+    -------
+    (..., 3) float64, ``v / |v|`` row by row
+    """
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix ``[v]×`` of a vector: ``skew(v) @ w == np.cross(v, w)``.
+
+    Parameters
+    ----------
+    v : (3,) float64, in the frame the result acts in
+
+    Returns
+    -------
+    (3, 3) float64, antisymmetric
+    """
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def frame_from_axes(x_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
+    """The rotation whose columns are the axes ``x``, ``y = z × x``, ``z`` of a frame, from
+    its x direction and a hint of its z direction (Gram–Schmidt: ``z`` is the part of
+    ``z_hint`` perpendicular to ``x``).
+
+    Parameters
+    ----------
+    x_axis : (3,) float64, the frame's x direction in the parent frame (any length)
+    z_hint : (3,) float64, not parallel to ``x_axis`` (any length)
+
+    Returns
+    -------
+    (3, 3) float64 rotation ``R_parent_frame``; exactly the normalised inputs when they
+    are already perpendicular
+    """
+    x = unit(np.asarray(x_axis, dtype=np.float64))
+    z_hint = np.asarray(z_hint, dtype=np.float64)
+    z = unit(z_hint - np.dot(z_hint, x) * x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def rotate(R_a_b: np.ndarray, v_b: np.ndarray) -> np.ndarray:
+    """Directions of frame b in frame a: ``R_a_b @ v`` for each rotation and vector.
+
+    Parameters
+    ----------
+    R_a_b : (..., 3, 3) float64 rotations
+    v_b : (..., 3) float64 directions (broadcast against ``R_a_b``: one vector for a stack
+        of rotations, or one per rotation)
+
+    Returns
+    -------
+    (..., 3) float64, frame a
+    """
+    return np.einsum("...ij,...j->...i", R_a_b, v_b)
+
+
 # --------------------------------------------------------------------------- rigid transforms
 
 
