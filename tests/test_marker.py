@@ -24,6 +24,7 @@ import pytest
 import imageglove.marker as marker_module
 from imageglove.camera import CameraModel, default_camera
 from imageglove.errors import InputError
+from imageglove.geometry import rotation_angle_rad
 from imageglove.glove import MarkerSpec
 from imageglove.marker import (
     AMBIGUITY_FLOOR_PX,
@@ -36,7 +37,6 @@ from imageglove.marker import (
     estimate_pose,
     make_aruco_detector,
     refine_corners,
-    rotation_angle_rad,
 )
 
 SUPERSAMPLE = 4

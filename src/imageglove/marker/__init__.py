@@ -48,7 +48,7 @@ from imageglove.marker.pattern import (
     pattern_corners,
     print_levels,
 )
-from imageglove.marker.pose import MarkerPose, MarkerSource, estimate_pose, rotation_angle_rad
+from imageglove.marker.pose import MarkerPose, MarkerSource, estimate_pose
 from imageglove.marker.refinement import CornerRefinement, refine_corners
 from imageglove.marker.tracking import flow_start_pose
 
@@ -88,5 +88,4 @@ __all__ = [
     "pattern_corners",
     "print_levels",
     "refine_corners",
-    "rotation_angle_rad",
 ]

@@ -19,6 +19,7 @@ import numpy as np
 
 from imageglove.camera import CameraModel
 from imageglove.errors import InputError
+from imageglove.geometry import apply_transform, invert_transform, rotation_angle_rad
 from imageglove.marker import detection, tracking
 from imageglove.marker.detection import as_gray, cells_per_side, make_aruco_detector
 from imageglove.marker.params import DEFAULT_MARKER_PARAMS, MarkerParams
@@ -42,8 +43,6 @@ from imageglove.marker.pose import (
     MarkerSource,
     corner_rms_px,
     estimate_pose,
-    rigid_inverse,
-    rotation_angle_rad,
     square_poses,
 )
 from imageglove.marker.refinement import CornerRefinement, refine_corners
@@ -260,7 +259,7 @@ class MarkerDetector:
         if pose.reprojection_error_px > p.trust_rms_px or pose.ambiguity_ratio < p.trust_ratio:
             return False
         step_mm = float(np.linalg.norm(pose.t_camera_palm_mm - last.t_camera_palm_mm))
-        turn = rotation_angle_rad(pose.R_camera_palm, last.R_camera_palm)
+        turn = float(rotation_angle_rad(pose.R_camera_palm, last.R_camera_palm))
         return step_mm <= p.trust_step_mm and turn <= p.trust_turn_rad
 
     def _current_levels(self) -> PrintLevels | None:
@@ -336,7 +335,7 @@ class MarkerDetector:
         if fit is None or not accept_pattern_fit(fit, params=p):
             return None
         T = fit.T_camera_palm
-        corners = self.camera.project(self.spec.object_points() @ T[:3, :3].T + T[:3, 3])
+        corners = self.camera.project(apply_transform(T, self.spec.object_points()))
         return MarkerPose(
             T, corners, fit.rms_px, 1.0, source, fit.visible_fraction, fit.inlier_count
         )
@@ -458,7 +457,7 @@ class MarkerDetector:
         if self.refine is CornerRefinement.NONE:
             tolerance += p.edge_search_px  # how far off ArUco's own corners may sit
         T = fit.T_camera_palm
-        corners = self.camera.project(self.spec.object_points() @ T[:3, :3].T + T[:3, 3])
+        corners = self.camera.project(apply_transform(T, self.spec.object_points()))
         return bool(np.max(np.linalg.norm(corners - pose.corners_px, axis=1)) <= tolerance)
 
     def _ambiguous_mirror(self, pose: MarkerPose) -> MarkerPose | None:
@@ -480,7 +479,7 @@ class MarkerDetector:
     def _keep(self, pose: MarkerPose, corners_px: np.ndarray, gray: np.ndarray) -> MarkerPose:
         held = self._previous
         self._motion = (
-            pose.T_camera_palm @ rigid_inverse(held.T_camera_palm)
+            pose.T_camera_palm @ invert_transform(held.T_camera_palm)
             if held is not None and self._age == 0
             else None
         )

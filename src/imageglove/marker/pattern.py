@@ -29,9 +29,15 @@ import cv2
 import numpy as np
 
 from imageglove.camera import CameraModel
+from imageglove.geometry import (
+    apply_transform,
+    matrix_from_rotvec,
+    nearest_rotation,
+    rotation_angle_rad,
+    skew,
+)
 from imageglove.marker.detection import aruco_dictionary, cells_per_side
 from imageglove.marker.params import DEFAULT_MARKER_PARAMS, MarkerParams
-from imageglove.marker.pose import orthonormal, rotation_angle_rad
 from imageglove.marker.refinement import bilinear, gradient_centroid, spaced
 
 if TYPE_CHECKING:  # glove.py reads MarkerParams from this package
@@ -296,7 +302,7 @@ def print_levels(
     -------
     PrintLevels, or None when the marker is behind the camera or shows no contrast
     """
-    p = pattern.cell_points_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
+    p = apply_transform(T_camera_palm, pattern.cell_points_palm)
     if np.any(p[:, 2] <= 0.0):
         return None
     values = bilinear(gray, camera.project(p))
@@ -398,7 +404,7 @@ def fit_pattern_pose(
     # The last pass's edges were found within a fraction of a pixel of the fitted pose:
     # along straight edges, the points a new search would find.
     assert found is not None
-    return _pattern_fit(gray, pattern, camera, orthonormal(R), t, levels, found, params)
+    return _pattern_fit(gray, pattern, camera, nearest_rotation(R), t, levels, found, params)
 
 
 def evaluate_pattern_pose(
@@ -559,10 +565,6 @@ def best_pattern_fit(
 _DIAG6 = np.diag_indices(6)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def _project_jacobian(
     p_camera: np.ndarray, camera: CameraModel, pivot: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -582,7 +584,7 @@ def _project_jacobian(
     # the origin; about c it gains ∂π/∂p [c]× (ω × (p - c) = ω × p + c × ω).
     J = J[:, :6].reshape(n, 2, 6)
     if pivot is not None:
-        J[:, :, :3] += J[:, :, 3:] @ _skew(pivot)
+        J[:, :, :3] += J[:, :, 3:] @ skew(pivot)
     return uv.reshape(n, 2), J
 
 
@@ -711,7 +713,7 @@ def _gauss_newton(
             return None
         delta = delta.reshape(6)
         # The pivot is the marker's centre: it turns in place and moves by v.
-        R, t = cv2.Rodrigues(delta[:3])[0] @ R, t + delta[3:]
+        R, t = matrix_from_rotvec(delta[:3]) @ R, t + delta[3:]
         if np.abs(Jr @ delta).max() < params.converged_px:
             break
     return R, t
@@ -755,7 +757,7 @@ def refreshed_levels(
 ) -> PrintLevels:
     """``levels`` re-measured on the cell samples within ``params.level_tolerance`` of them:
     follows the shading of a turning palm without learning an occluder's colour."""
-    p = pattern.cell_points_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
+    p = apply_transform(T_camera_palm, pattern.cell_points_palm)
     values = bilinear(gray, camera.project(p))
     tol = params.level_tolerance * levels.contrast
     white = pattern.cell_points_white
@@ -845,7 +847,7 @@ def cost_at(
 ) -> float:
     """``cost_px2`` of the edge points ``fit`` found, measured at another pose (px²): no
     search, so cheaper than a fit or an evaluation at that pose."""
-    p = pattern.edge_points_palm @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
+    p = apply_transform(T_camera_palm, pattern.edge_points_palm)
     if np.any(p[:, 2] < _NEAR_MM):
         return math.inf
     residual = np.sum(fit.edge_normals_px * (camera.project(p) - fit.edge_px), axis=1)

@@ -19,6 +19,7 @@ import numpy as np
 
 from imageglove.camera import CameraModel
 from imageglove.errors import InputError
+from imageglove.geometry import apply_transform, rotation_angle_rad, transform_from_rotvec
 from imageglove.marker.params import DEFAULT_MARKER_PARAMS
 
 if TYPE_CHECKING:  # glove.py reads MarkerParams from this package
@@ -170,8 +171,8 @@ def estimate_pose(
         camera.dist_coeffs,
         flags=cv2.SOLVEPNP_IPPE_SQUARE,
     )
-    poses = [_transform(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
-    points_camera = np.concatenate([object_points @ T[:3, :3].T + T[:3, 3] for T in poses])
+    poses = [transform_from_rotvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
+    points_camera = np.concatenate([apply_transform(T, object_points) for T in poses])
     residual = camera.project(points_camera).reshape(len(poses), 4, 2) - corners
     errors = np.sqrt(np.mean(np.sum(residual * residual, axis=2), axis=1))
     best = int(np.argmin(errors))
@@ -189,12 +190,6 @@ def estimate_pose(
     return MarkerPose(poses[chosen], corners, float(errors[chosen]), ratio)
 
 
-def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    """Angle (radians, 0..π) of the rotation taking ``R_b`` to ``R_a``, both (3, 3)."""
-    cos = (float(np.trace(R_a.T @ R_b)) - 1.0) / 2.0
-    return math.acos(min(1.0, max(-1.0, cos)))
-
-
 def square_poses(corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel) -> list[np.ndarray]:
     """Both ``SOLVEPNP_IPPE_SQUARE`` poses (4, 4) float64, mm, of the marker's four corners
     ``corners_px`` (4, 2) px, ArUco order."""
@@ -205,37 +200,13 @@ def square_poses(corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel) 
         camera.dist_coeffs,
         flags=cv2.SOLVEPNP_IPPE_SQUARE,
     )
-    return [_transform(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
+    return [transform_from_rotvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
 
 
 def corner_rms_px(
     T_camera_palm: np.ndarray, corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel
 ) -> float:
     """RMS distance (px) of the marker's corners projected at a pose to ``corners_px``."""
-    p = spec.object_points() @ T_camera_palm[:3, :3].T + T_camera_palm[:3, 3]
+    p = apply_transform(T_camera_palm, spec.object_points())
     residual = camera.project(p) - corners_px
     return float(np.sqrt(np.mean(np.sum(residual * residual, axis=1))))
-
-
-def orthonormal(R: np.ndarray) -> np.ndarray:
-    """The rotation nearest ``R`` (3, 3) (SVD)."""
-    u, _, vt = np.linalg.svd(R)
-    Q = u @ vt
-    if np.linalg.det(Q) < 0.0:
-        Q = u @ np.diag([1.0, 1.0, -1.0]) @ vt
-    return Q
-
-
-def rigid_inverse(T: np.ndarray) -> np.ndarray:
-    """The inverse of a rigid transform ``T`` (4, 4): ``T_b_a`` from ``T_a_b``."""
-    inv = np.eye(4)
-    inv[:3, :3] = T[:3, :3].T
-    inv[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return inv
-
-
-def _transform(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))[0]
-    T[:3, 3] = np.asarray(tvec, dtype=np.float64).reshape(3)
-    return T

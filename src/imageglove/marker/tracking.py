@@ -16,9 +16,10 @@ import cv2
 import numpy as np
 
 from imageglove.camera import CameraModel
+from imageglove.geometry import nearest_rotation, rotation_angle_rad
 from imageglove.marker.params import DEFAULT_MARKER_PARAMS, MarkerParams
 from imageglove.marker.pattern import MarkerPattern
-from imageglove.marker.pose import orthonormal, rotation_angle_rad, square_poses
+from imageglove.marker.pose import square_poses
 
 if TYPE_CHECKING:  # glove.py reads MarkerParams from this package
     from imageglove.glove import MarkerSpec
@@ -46,7 +47,7 @@ def extrapolated_pose(T_held: np.ndarray, motion: np.ndarray, frames: int) -> np
     moved = T_held
     for _ in range(max(int(frames), 1)):
         moved = motion @ moved
-    moved[:3, :3] = orthonormal(moved[:3, :3])
+    moved[:3, :3] = nearest_rotation(moved[:3, :3])
     return moved
 
 
