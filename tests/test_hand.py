@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -114,3 +116,25 @@ def test_clamp_respects_table_3_2() -> None:
     d = GLOVE.hand.digit("index")
     a = d.clamp(np.radians([-40, 120, -10, 95]))
     np.testing.assert_allclose(np.degrees(a), [-20, 90, 0, 80])
+
+
+@pytest.mark.parametrize(
+    "broken",
+    ["last row", "not orthonormal", "reflection", "nan translation", "3x4"],
+)
+def test_digit_refuses_a_base_that_is_not_a_rigid_transform(broken: str) -> None:
+    d = GLOVE.hand.digit("index")
+    T = np.array(d.T_palm_base)
+    if broken == "last row":
+        T[3, 0] = 0.1
+    elif broken == "not orthonormal":
+        T[:3, :3] *= 1.01
+    elif broken == "reflection":
+        T[:3, 0] *= -1.0
+    elif broken == "nan translation":
+        T[0, 3] = np.nan
+    else:
+        T = T[:3]
+    with pytest.raises(ValueError, match="index: T_palm_base must be a finite 4x4 rigid"):
+        replace(d, T_palm_base=T)
+    replace(d, T_palm_base=np.array(d.T_palm_base))  # the original passes

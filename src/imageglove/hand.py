@@ -18,6 +18,8 @@ from typing import Literal
 
 import numpy as np
 
+from imageglove.geometry import apply_transform, is_rigid_transform
+
 DIGITS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "little")
 FINGERS: tuple[str, ...] = DIGITS[1:]
 
@@ -118,11 +120,11 @@ class DigitModel:
         lim = np.array(self.limits_rad, dtype=np.float64)
         if self.name not in DIGITS:
             raise ValueError(f"unknown digit {self.name!r}; expected one of {DIGITS}")
-        if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
-            raise ValueError(f"{self.name}: T_palm_base must be a 4x4 rigid transform")
-        R = T[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
-            raise ValueError(f"{self.name}: T_palm_base rotation is not a rotation matrix")
+        if not is_rigid_transform(T):
+            raise ValueError(
+                f"{self.name}: T_palm_base must be a finite 4x4 rigid transform (orthonormal "
+                "rotation, determinant +1, last row 0 0 0 1)"
+            )
         if L.shape != (3,) or np.any(L <= 0):
             raise ValueError(f"{self.name}: lengths_mm must be three positive lengths")
         if lim.shape != (4, 2) or np.any(lim[:, 0] > lim[:, 1]):
@@ -178,7 +180,7 @@ class DigitModel:
     def joint_points_palm(self, angles_rad: np.ndarray) -> np.ndarray:
         """:meth:`joint_points_base` in the palm frame, (..., 4, 3) mm."""
         p = self.joint_points_base(angles_rad)
-        return p @ self.T_palm_base[:3, :3].T + self.T_palm_base[:3, 3]
+        return apply_transform(self.T_palm_base, p)
 
     def tip_palm(self, angles_rad: np.ndarray) -> np.ndarray:
         """Tip (cap centre) in the palm frame, (..., 3) mm."""

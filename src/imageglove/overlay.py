@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 from imageglove.camera import CameraModel
+from imageglove.geometry import apply_transform, rotvec_from_matrix
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS
 from imageglove.pose import HandPose
@@ -35,11 +36,11 @@ def annotate(
             cv2.circle(out, _pt(d.tip_px), 7, colors[i], 2, cv2.LINE_AA)
     T = pose.T_camera_palm
     if T is not None:
-        rvec, _ = cv2.Rodrigues(T[:3, :3])
+        rvec = rotvec_from_matrix(T[:3, :3])
         cv2.drawFrameAxes(
             out, camera.camera_matrix, camera.dist_coeffs, rvec, T[:3, 3], glove.marker.size_mm, 2
         )
-        wrist = glove.wrist_palm_mm @ T[:3, :3].T + T[:3, 3]
+        wrist = apply_transform(T, glove.wrist_palm_mm)
         cam = np.concatenate([pose.joints_camera().reshape(-1, 3), wrist[None]])
         if np.all(cam[:, 2] > 1.0):  # False for NaN joints too
             px = camera.project(cam)

@@ -23,8 +23,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+
+from imageglove.geometry import matrix_from_rotvec, rotvec_from_matrix
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,7 @@ class PalmFilter:
         else:
             dt = max(float(t_s) - self._t, 1e-3)
             # the measured rotation relative to the last output, as a rotation vector
-            d = cv2.Rodrigues(T_meas[:3, :3] @ self._T[:3, :3].T)[0].reshape(3)
+            d = rotvec_from_matrix(T_meas[:3, :3] @ self._T[:3, :3].T)
             if not self.settings.enabled:
                 out = T_meas.copy()
             else:
@@ -185,11 +186,11 @@ class PalmFilter:
                 step = filt - self._rotvec_acc
                 self._rotvec_acc = filt
                 out = np.eye(4)
-                out[:3, :3] = cv2.Rodrigues(step)[0] @ self._T[:3, :3]
+                out[:3, :3] = matrix_from_rotvec(step) @ self._T[:3, :3]
                 out[:3, 3] = self._trans.filter(T_meas[:3, 3], t_s)
             self._vel_t = _limit((out[:3, 3] - self._T[:3, 3]) / dt, MAX_PREDICT_SPEED_MM_S)
             self._vel_w = _limit(
-                cv2.Rodrigues(out[:3, :3] @ self._T[:3, :3].T)[0].reshape(3) / dt,
+                rotvec_from_matrix(out[:3, :3] @ self._T[:3, :3].T) / dt,
                 MAX_PREDICT_SPEED_RAD_S,
             )
         self._T = out
@@ -205,7 +206,7 @@ class PalmFilter:
         damp = 0.5 ** (unseen_s / 0.1)
         out = np.eye(4)
         out[:3, 3] = self._T[:3, 3] + self._vel_t * dt * damp
-        out[:3, :3] = cv2.Rodrigues(self._vel_w * dt * damp)[0] @ self._T[:3, :3]
+        out[:3, :3] = matrix_from_rotvec(self._vel_w * dt * damp) @ self._T[:3, :3]
         return out
 
 
