@@ -23,7 +23,7 @@ from imageglove.glove import GloveProfile, default_glove
 from imageglove.hand import DIGITS, Handedness
 from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput
-from imageglove.streams.vmc import VMC_PORT, VmcSink, bone_names
+from imageglove.streams.vmc import VMC_PORT, VmcSink, bone_names, rest_frames_rh
 from pose_factory import make_pose
 
 TIMEOUT_S = 5.0
@@ -416,3 +416,22 @@ def test_absent_or_stuck_receiver_never_stalls_tracking() -> None:
             assert len(sink.stats.latency_ms) == sink.stats.sent
     finally:
         stuck.close()
+
+
+@pytest.mark.parametrize("handedness", ["right", "left"])
+def test_rest_frames_are_the_t_pose_axes(handedness: Handedness) -> None:
+    s = 1.0 if handedness == "right" else -1.0
+    rt = 1.0 / math.sqrt(2.0)
+    R = rest_frames_rh(handedness)
+    assert R.shape == (5, 3, 3)
+    # fingers: along s·x of Unity (x of rh), palmar side -Y of Unity (-y of rh)
+    finger = np.array([[s, 0.0, 0.0], [0.0, 0.0, s], [0.0, -1.0, 0.0]]).T  # columns x, y, z
+    for i in range(1, 5):
+        np.testing.assert_allclose(R[i], finger, atol=1e-15)
+    # thumb: along (s·X + Z)/√2 of Unity, pad toward (s·X - Z)/√2; rh flips Unity's z
+    x = np.array([s * rt, 0.0, -rt])
+    z = np.array([s * rt, 0.0, rt])
+    np.testing.assert_allclose(R[0], np.column_stack([x, [0.0, s, 0.0], z]), atol=1e-15)
+    np.testing.assert_allclose(
+        np.einsum("kji,kjl->kil", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-15
+    )

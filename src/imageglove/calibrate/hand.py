@@ -45,6 +45,7 @@ from scipy.optimize import least_squares
 from imageglove.camera import CameraModel
 from imageglove.errors import InputError
 from imageglove.fingertip import digit_profile, estimate_on_surface, ray_in_palm
+from imageglove.geometry import frame_from_axes
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS, Coupling, DigitModel, HandModel
 from imageglove.io.sources import Frame
@@ -438,7 +439,7 @@ def mirrored_glove(glove: GloveProfile) -> GloveProfile:
         R = d.T_palm_base[:3, :3]
         x, z = M @ R[:, 0], M @ R[:, 2]
         T = np.eye(4)
-        T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+        T[:3, :3] = frame_from_axes(x, z)
         T[:3, 3] = M @ d.T_palm_base[:3, 3]
         digits.append(replace(d, T_palm_base=T, abduction_sign=-d.abduction_sign))
     return replace(

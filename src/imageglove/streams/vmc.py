@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from imageglove.geometry import quat_xyzw_from_matrix
+from imageglove.geometry import frame_from_axes, quat_xyzw_from_matrix
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS, Handedness
 from imageglove.streams import LiveOutput, SinkStats
@@ -85,12 +85,6 @@ def R_rh_palm(handedness: Handedness) -> np.ndarray:
     return M_UNITY_RH @ U_unity_palm(handedness)
 
 
-def _frame(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    x = x / np.linalg.norm(x)
-    z = z / np.linalg.norm(z)
-    return np.column_stack([x, np.cross(z, x), z])
-
-
 def rest_frames_rh(handedness: Handedness) -> np.ndarray:
     """(5, 3, 3) the avatar's T-pose bone frames in ``rh``, ``DIGITS`` order: columns x
     along the bone, y = z × x, z its palmar side (the way flexion bends it).
@@ -101,8 +95,8 @@ def rest_frames_rh(handedness: Handedness) -> np.ndarray:
     s = 1.0 if handedness == "right" else -1.0
     rt = 1.0 / math.sqrt(2.0)
     M = M_UNITY_RH
-    finger = _frame(M @ np.array([s, 0.0, 0.0]), M @ np.array([0.0, -1.0, 0.0]))
-    thumb = _frame(M @ np.array([s * rt, 0.0, rt]), M @ np.array([s * rt, 0.0, -rt]))
+    finger = frame_from_axes(M @ np.array([s, 0.0, 0.0]), M @ np.array([0.0, -1.0, 0.0]))
+    thumb = frame_from_axes(M @ np.array([s * rt, 0.0, rt]), M @ np.array([s * rt, 0.0, -rt]))
     return np.stack([thumb] + [finger] * 4)
 
 
