@@ -18,6 +18,7 @@ from scipy import interpolate
 from imageglove.calibrate.board import CalibrationBoard
 from imageglove.camera import CameraModel
 from imageglove.errors import InputError
+from imageglove.geometry import matrix_from_rotvec
 
 #: Paper (white) and ink (black) grey levels: a printed page under room light, not 0/255.
 PAPER_LEVEL = 215.0
@@ -173,13 +174,6 @@ def _normalized_grid(camera: CameraModel, step: int = 4) -> tuple[np.ndarray, np
     return xn, yn
 
 
-def _rotation(rx: float, ry: float, rz: float) -> np.ndarray:
-    R, _ = cv2.Rodrigues(np.array([rx, 0.0, 0.0]))
-    Ry, _ = cv2.Rodrigues(np.array([0.0, ry, 0.0]))
-    Rz, _ = cv2.Rodrigues(np.array([0.0, 0.0, rz]))
-    return R @ Ry @ Rz
-
-
 def board_poses(
     board: CalibrationBoard,
     camera: CameraModel,
@@ -246,7 +240,11 @@ def board_poses(
         rx = sign * rng.uniform(0.3, 1.0) * max_tilt_rad * np.sign(v0 - camera.height / 2 + 1e-9)
         ry = -sign * rng.uniform(0.3, 1.0) * max_tilt_rad * np.sign(u0 - camera.width / 2 + 1e-9)
         rz = rng.uniform(-0.35, 0.35) + (np.pi if rng.random() < 0.15 else 0.0)
-        R = _rotation(rx, ry, rz)
+        R = (
+            matrix_from_rotvec(np.array([rx, 0.0, 0.0]))
+            @ matrix_from_rotvec(np.array([0.0, ry, 0.0]))
+            @ matrix_from_rotvec(np.array([0.0, 0.0, rz]))
+        )
         ray = camera.pixel_to_ray(np.array([u0, v0]))
         t = ray / ray[2] * z - R @ centre
         T = np.eye(4)

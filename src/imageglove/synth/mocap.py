@@ -124,6 +124,7 @@ from typing import Any
 import numpy as np
 
 from imageglove.errors import InputError
+from imageglove.geometry import apply_transform, rotate, unit
 from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS, DigitModel
 from imageglove.synth.motions import (
@@ -451,17 +452,8 @@ def _hinge_axis(bvh: BVH, name: str) -> np.ndarray:
 # --------------------------------------------------------------------------- ManipNet angles
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(a * b, axis=-1)
-
-
-def _apply(R: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(F, 3) ``R @ v`` for rotations (F, 3, 3) and vectors (3,) or (F, 3)."""
-    return np.einsum("fij,fj->fi", R, np.broadcast_to(v, (R.shape[0], 3)))
 
 
 def _hinge_angle(parent_bone: np.ndarray, child_bone: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -494,10 +486,10 @@ def _child_direction(bvh: BVH, name: str) -> np.ndarray:
     j = bvh.joints[i]
     for child in bvh.joints:
         if child.parent == i:
-            return _unit(child.offset)
+            return unit(child.offset)
     if j.end_offset is not None and np.linalg.norm(j.end_offset) > 1e-9:
-        return _unit(j.end_offset)
-    return _unit(j.offset)
+        return unit(j.end_offset)
+    return unit(j.offset)
 
 
 def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
@@ -529,15 +521,15 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
     pts = np.vstack([np.zeros(3), mcp])
     palmar = np.linalg.svd(pts - pts.mean(axis=0))[2][2]
     middle_phalanges = [
-        _apply(R[f"{f}_MCP"] @ R[f"{f}_PIP_FE"], bone[f"{f}_PIP_FE"]) for f in _FINGERS_BVH
+        rotate(R[f"{f}_MCP"] @ R[f"{f}_PIP_FE"], bone[f"{f}_PIP_FE"]) for f in _FINGERS_BVH
     ]
     if np.mean([m @ palmar for m in middle_phalanges]) < 0:
         palmar = -palmar
     pip_axes = np.concatenate(
-        [_apply(R[f"{f}_MCP"], _hinge_axis(bvh, f"{f}_PIP_FE")) for f in _FINGERS_BVH]
+        [rotate(R[f"{f}_MCP"], _hinge_axis(bvh, f"{f}_PIP_FE")) for f in _FINGERS_BVH]
     )
     radial = pip_axes.mean(axis=0)
-    radial = _unit(radial - (radial @ palmar) * palmar)
+    radial = unit(radial - (radial @ palmar) * palmar)
     if radial @ (mcp[0] - mcp[-1]) < 0:
         radial = -radial
     distal = np.cross(palmar, radial)
@@ -553,20 +545,20 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
         frame); ``parent_R`` (F, 3, 3) the parent's frame in the wrist frame."""
         axis = _hinge_axis(bvh, name)
         a = np.broadcast_to(parent_bone, axis.shape)
-        angle = _hinge_angle(a, _apply(R[name], bone[name]), axis)
-        bend = _apply(parent_R, np.cross(axis, a)) @ toward
+        angle = _hinge_angle(a, rotate(R[name], bone[name]), axis)
+        bend = rotate(parent_R, np.cross(axis, a)) @ toward
         return angle if bend.sum() >= 0 else -angle
 
     n = len(bvh)
     out = np.zeros((n, 5, 4))
     for i, f in enumerate(_FINGERS_BVH, start=1):
         R_mcp = R[f"{f}_MCP"]
-        lateral = _apply(R_mcp, _hinge_axis(bvh, f"{f}_PIP_FE"))
+        lateral = rotate(R_mcp, _hinge_axis(bvh, f"{f}_PIP_FE"))
         lateral = lateral - (lateral @ palmar)[:, None] * palmar
         lateral *= np.sign(lateral @ radial)[:, None]
-        along = _unit(np.cross(lateral, palmar))
+        along = unit(np.cross(lateral, palmar))
         along *= np.sign(along @ distal)[:, None]
-        proximal = _apply(R_mcp, bone[f"{f}_MCP"])
+        proximal = rotate(R_mcp, bone[f"{f}_MCP"])
         out[:, i, 0] = np.arctan2(along @ radial, along @ distal)
         out[:, i, 1] = np.arctan2(proximal @ palmar, _dot(proximal, along))
         out[:, i, 2] = flexion(R_mcp, f"{f}_PIP_FE", bone[f"{f}_MCP"], palmar)
@@ -578,7 +570,7 @@ def manipnet_angles(bvh: BVH, glove: GloveProfile) -> np.ndarray:
     z = R_base[:, 2]
     toward = radial_sign * z[0] * radial + z[1] * distal + z[2] * palmar
     R_cm = R["THUMB_CMC_FE"] @ R["THUMB_CMC_AA"]
-    metacarpal = hand.to_palm(_apply(R_cm, bone["THUMB_CMC_AA"]), radial_sign) @ R_base
+    metacarpal = hand.to_palm(rotate(R_cm, bone["THUMB_CMC_AA"]), radial_sign) @ R_base
     out[:, 0, 0] = thumb.abduction_sign * np.arctan2(metacarpal[:, 1], metacarpal[:, 0])
     out[:, 0, 1] = np.arctan2(metacarpal[:, 2], np.hypot(metacarpal[:, 0], metacarpal[:, 1]))
     out[:, 0, 2] = flexion(R_cm, "THUMB_MCP_FE", bone["THUMB_CMC_AA"], toward)
@@ -821,9 +813,9 @@ def _hand_frame_points(
     frame (x radial for a right hand, y distal, z palmar)."""
     top, left, right = (rec.marker(n) for n in _HAND_MARKERS)
     origin = 0.5 * (left + right)
-    distal = _unit(top - origin)
+    distal = unit(top - origin)
     ulnar = right - origin
-    ulnar = _unit(ulnar - _dot(ulnar, distal)[:, None] * distal)
+    ulnar = unit(ulnar - _dot(ulnar, distal)[:, None] * distal)
     palmar = np.cross(distal, ulnar)
     # A right hand's radial side is opposite hand_right; a left glove gets the mirror image.
     R = np.stack([-radial_sign * ulnar, distal, palmar], axis=-1)
@@ -854,7 +846,7 @@ def _tip_markers_base(digit: DigitModel, angles: np.ndarray, standoff_mm: float)
 def _tip_markers_palm(digit: DigitModel, angles: np.ndarray, standoff_mm: float) -> np.ndarray:
     """(N, 3) mm, palm frame: :func:`_tip_markers_base` moved into the palm frame."""
     T = digit.T_palm_base
-    return _tip_markers_base(digit, angles, standoff_mm) @ T[:3, :3].T + T[:3, 3]
+    return apply_transform(T, _tip_markers_base(digit, angles, standoff_mm))
 
 
 def _link_frames(digit: DigitModel, angles: np.ndarray, link: int) -> tuple[np.ndarray, np.ndarray]:
@@ -862,7 +854,7 @@ def _link_frames(digit: DigitModel, angles: np.ndarray, link: int) -> tuple[np.n
     at its proximal joint and rotation (N, 3, 3) with columns along the link, the flexion
     axis, and its palmar normal."""
     pts = digit.joint_points_palm(angles)
-    along = _unit(pts[:, link + 1] - pts[:, link])
+    along = unit(pts[:, link + 1] - pts[:, link])
     th0 = digit.abduction_sign * angles[:, 0]
     axis_base = np.stack([-np.sin(th0), np.cos(th0), np.zeros_like(th0)], axis=-1)
     axis = axis_base @ digit.T_palm_base[:3, :3].T
@@ -921,7 +913,7 @@ def fit_digit(
     n = goals.shape[0]
 
     def tip(a: np.ndarray) -> np.ndarray:
-        return _tip_markers_base(digit, a, standoff_mm) @ T[:3, :3].T + T[:3, 3]
+        return apply_transform(T, _tip_markers_base(digit, a, standoff_mm))
 
     def residuals(a: np.ndarray) -> np.ndarray:
         prior = np.stack(
