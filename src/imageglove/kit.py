@@ -12,7 +12,7 @@ PNG page is the PDF page, pixel for pixel.
 Sizes as printed:
 
 - **Palm marker**: ``cv2.aruco.generateImageMarker(..., borderBits=1)``, its black square's
-  outer side exactly ``MarkerSpec.size_mm`` (the side ``marker.py`` and ``synth.render``
+  outer side exactly ``MarkerSpec.size_mm`` (the side ``imageglove.marker`` and ``synth.render``
   use), on a white quiet zone of ``QUIET_ZONE_RATIO`` of the side on every edge (the paper
   the renderer simulates), inside a dashed cut line.
 - **Scale check**: a ``RULER_MM`` ruler with mm ticks and a ``CHECK_SQUARE_MM`` square
