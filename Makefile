@@ -22,7 +22,7 @@ bench: $(STAMP)
 	$(BIN)/imageglove bench
 
 lint: $(STAMP)
-	@$(BIN)/python -m pip install --quiet 'ruff>=0.5' 'mypy>=1.8'
+	@$(BIN)/python -m pip install --quiet 'ruff>=0.5' 'mypy>=1.8' types-PyYAML
 	$(BIN)/ruff format --check src tests
 	$(BIN)/ruff check src tests
 	$(BIN)/mypy

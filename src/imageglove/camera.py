@@ -227,7 +227,7 @@ class CameraModel:
         )
 
 
-def _undistort_iter(src: np.ndarray, K: np.ndarray, d: np.ndarray, criteria: tuple) -> np.ndarray:
+def _undistort_iter(src: np.ndarray, K: np.ndarray, d: np.ndarray, criteria: tuple[int, int, float]) -> np.ndarray:
     """Iterate undistortion to convergence (OpenCV's default stops after 5 iterations):
     OpenCV 4 spells it ``undistortPointsIter``, OpenCV 5 ``undistortPoints(..., criteria)``."""
     if hasattr(cv2, "undistortPointsIter"):
