@@ -164,14 +164,7 @@ def estimate_pose(
     """
     corners = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
     object_points = spec.object_points()
-    _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
-        object_points,
-        corners,
-        camera.camera_matrix,
-        camera.dist_coeffs,
-        flags=cv2.SOLVEPNP_IPPE_SQUARE,
-    )
-    poses = [transform_from_rotvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
+    poses = square_poses(corners, spec, camera)
     points_camera = np.concatenate([apply_transform(T, object_points) for T in poses])
     residual = camera.project(points_camera).reshape(len(poses), 4, 2) - corners
     errors = np.sqrt(np.mean(np.sum(residual * residual, axis=2), axis=1))
@@ -193,6 +186,17 @@ def estimate_pose(
 def square_poses(corners_px: np.ndarray, spec: MarkerSpec, camera: CameraModel) -> list[np.ndarray]:
     """Both ``SOLVEPNP_IPPE_SQUARE`` poses (4, 4) float64, mm, of the marker's four corners
     ``corners_px`` (4, 2) px, ArUco order."""
+    if camera.is_fisheye:
+        # solvePnP knows only the pinhole lens: solve on the undistorted normalised
+        # corners (what solvePnP itself does with a pinhole's distortion).
+        _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
+            spec.object_points(),
+            np.ascontiguousarray(camera.normalized(corners_px)),
+            np.eye(3),
+            None,
+            flags=cv2.SOLVEPNP_IPPE_SQUARE,
+        )
+        return [transform_from_rotvec(r, t) for r, t in zip(rvecs, tvecs, strict=True)]
     _, rvecs, tvecs, _ = cv2.solvePnPGeneric(
         spec.object_points(),
         np.ascontiguousarray(corners_px, dtype=np.float64),
