@@ -18,6 +18,7 @@ import numpy as np
 
 from imageglove.color import COLOR_SPACES, ColorGaussian, ColorModel
 from imageglove.errors import InputError
+from imageglove.geometry import frame_from_axes
 from imageglove.hand import (
     DIGITS,
     THESIS_LIMITS_DEG,
@@ -180,15 +181,9 @@ class GloveProfile:
         return self.cap_colors_rgb[:, ::-1].copy()
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v)
-
-
 def _frame(x_axis: np.ndarray, z_hint: np.ndarray) -> np.ndarray:
     """Rotation whose columns are x, y = z × x, z, with z the part of ``z_hint`` ⟂ x."""
-    x = _unit(np.asarray(x_axis, dtype=np.float64))
-    z = _unit(z_hint - np.dot(z_hint, x) * x)
-    return np.column_stack([x, np.cross(z, x), z])
+    return frame_from_axes(x_axis, z_hint)
 
 
 #: Thumb IP flexion per MP flexion: mean functional postures MP 21°, IP 18° (Hume,
