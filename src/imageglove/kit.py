@@ -32,7 +32,7 @@ from typing import Literal, cast
 import cv2
 import numpy as np
 from fpdf import FPDF
-from fpdf.drawing import DeviceRGB  # type: ignore[attr-defined]  # re-exported, not declared
+from fpdf.drawing import DeviceRGB  # type: ignore[attr-defined,unused-ignore]  # re-exported, not declared
 from fpdf.enums import PathPaintRule
 
 from imageglove.calibrate.board import CalibrationBoard
