@@ -189,7 +189,7 @@ def test_page_config_and_static_files_are_served(glove: GloveProfile, camera: Ca
                 "POST",
                 "/control",
                 body=b'{"action": "pause"}',
-                headers={"Content-Type": "application/json"},
+                headers={"Content-Type": "application/json", "X-Imageglove-Token": view.token},
             )
             assert conn.getresponse().status == 409  # a live view has nothing to pause
         finally:

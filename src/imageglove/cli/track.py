@@ -18,6 +18,7 @@ from imageglove.cli.common import (
     positive_int,
 )
 from imageglove.errors import InputError
+from imageglove.streams.access import MAX_CLIENTS
 
 #: ``--vmc`` with no address: VSeeFace's (and most VMC receivers') default.
 VMC_DEFAULT = "127.0.0.1:39539"
@@ -105,6 +106,23 @@ def register(sub: Any) -> None:
         default="127.0.0.1",
         help="address the WebSocket and the live view listen on (default "
         "127.0.0.1: this computer only; 0.0.0.0 opens them to the network)",
+    )
+    o.add_argument(
+        "--max-clients",
+        type=positive_int,
+        default=MAX_CLIENTS,
+        metavar="N",
+        help=f"most connections the WebSocket and the live view each serve at once "
+        f"(default {MAX_CLIENTS})",
+    )
+    o.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="a web page origin that may read the WebSocket besides its own, e.g. "
+        "http://localhost:3000, or null for a page opened from a file (repeatable; "
+        "docs/streams.md)",
     )
     p.set_defaults(handler=run)
 
@@ -203,18 +221,45 @@ def _sinks(
     if a.ws is not None:
         from imageglove.streams.websocket import WebSocketSink
 
-        ws = opened(WebSocketSink(a.ws, host=a.host))
+        ws = opened(
+            WebSocketSink(
+                a.ws, host=a.host, max_clients=a.max_clients, allow_origins=a.allow_origin
+            )
+        )
         print(f"websocket: ws://{a.host}:{ws.port}/", file=sys.stderr)
     if a.view is not None:
         from imageglove.view.server import LiveView
 
         view = opened(
             LiveView(
-                glove=glove, camera=camera, host=a.host, port=a.view, port_option="--view PORT"
+                glove=glove,
+                camera=camera,
+                host=a.host,
+                port=a.view,
+                port_option="--view PORT",
+                max_clients=a.max_clients,
             )
         )
         print(f"live view: {view.url}", file=sys.stderr)
+    _warn_exposure(a.host, sinks)
     return sinks
+
+
+def _warn_exposure(host: str, sinks: list[Any]) -> None:
+    """One line when the WebSocket or the view listens beyond this computer."""
+    from imageglove.streams.access import exposure_warning
+    from imageglove.streams.websocket import WebSocketSink
+    from imageglove.view.server import LiveView
+
+    services = {}
+    for sink in sinks:
+        if isinstance(sink, WebSocketSink):
+            services["WebSocket"] = sink.port
+        elif isinstance(sink, LiveView):
+            services["live view"] = sink.port
+    line = exposure_warning(host, services)
+    if line:
+        print(line, file=sys.stderr)
 
 
 def run(a: argparse.Namespace) -> int:

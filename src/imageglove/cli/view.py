@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from imageglove.cli.common import add_calibration_arg, port_number, positive_float
+from imageglove.cli.common import add_calibration_arg, port_number, positive_float, positive_int
+from imageglove.streams.access import MAX_CLIENTS
 
 #: The page's port when none is given (the same as ``track --view``).
 DEFAULT_PORT = 8000
@@ -40,6 +41,13 @@ def register(sub: Any) -> None:
         help="address to listen on (default 127.0.0.1: this computer only; "
         "0.0.0.0 opens it to the network)",
     )
+    p.add_argument(
+        "--max-clients",
+        type=positive_int,
+        default=MAX_CLIENTS,
+        metavar="N",
+        help=f"most connections served at once (default {MAX_CLIENTS})",
+    )
     p.add_argument("--speed", type=positive_float, default=1.0, help="playback rate")
     p.add_argument("--once", action="store_true", help="play once and exit, not in a loop")
     p.set_defaults(handler=run)
@@ -48,6 +56,7 @@ def register(sub: Any) -> None:
 def run(a: argparse.Namespace) -> int:
     from imageglove.camera import default_camera, load_camera
     from imageglove.glove import default_glove, load_glove
+    from imageglove.streams.access import exposure_warning
     from imageglove.view.server import open_replay
 
     camera = load_camera(a.calibration) if a.calibration else default_camera()
@@ -61,6 +70,7 @@ def run(a: argparse.Namespace) -> int:
         loop=not a.once,
         speed=a.speed,
         port_option="--port PORT",
+        max_clients=a.max_clients,
     )
     try:
         print(
@@ -68,6 +78,9 @@ def run(a: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
+        warning = exposure_warning(a.host, {"replay view": view.port})
+        if warning:
+            print(warning, file=sys.stderr, flush=True)
         try:
             while not player.wait(timeout=0.5):
                 pass

@@ -17,6 +17,12 @@ Each message is exactly the frame's pose-stream object (docs/formats.md, "Pose s
 message's bytes were written to the client's socket. With several clients there are
 several samples per frame. Frames that arrive while no client is connected are neither
 sent nor dropped.
+
+Who may connect (``streams.access``): a handshake whose ``Host`` is not this server or whose
+``Origin`` is another site's (any page open in the user's browser could otherwise read the
+pose) is refused with 403; beyond ``max_clients`` connections with 503. A handshake must
+finish within ``access.HANDSHAKE_TIMEOUT_S``, and a client that answers no ping for
+``access.IDLE_TIMEOUT_S`` is disconnected. ``refused`` counts the refusals.
 """
 
 from __future__ import annotations
@@ -26,10 +32,18 @@ import contextlib
 import errno
 import json
 import threading
+from collections.abc import Sequence
 from typing import Any
 
 from imageglove.errors import InputError
 from imageglove.streams import LiveOutput, SinkStats
+from imageglove.streams.access import (
+    HANDSHAKE_TIMEOUT_S,
+    IDLE_TIMEOUT_S,
+    LISTEN_BACKLOG,
+    MAX_CLIENTS,
+    AccessPolicy,
+)
 
 #: Seconds the clients' closing handshakes may take in close() before their connections
 #: are cut.
@@ -55,6 +69,10 @@ class WebSocketSink:
     port : TCP port to listen on; 0 picks a free one (read it back from :attr:`port`)
     host : interface to bind; ``"127.0.0.1"`` (the default) serves this computer only,
         ``"0.0.0.0"`` every network the computer is on
+    max_clients : most connections at once (open or still in their handshake); more are
+        refused with 503
+    allow_origins : browser origins allowed besides this server's own, exactly as sent
+        (``"http://localhost:3000"``; ``"null"`` for a ``file://`` page)
 
     Raises
     ------
@@ -62,12 +80,26 @@ class WebSocketSink:
         The port is in use or the host cannot be bound.
     """
 
-    def __init__(self, port: int, *, host: str = "127.0.0.1") -> None:
+    def __init__(
+        self,
+        port: int,
+        *,
+        host: str = "127.0.0.1",
+        max_clients: int = MAX_CLIENTS,
+        allow_origins: Sequence[str] = (),
+    ) -> None:
         try:
             import websockets  # noqa: F401
         except ImportError:
             raise InputError("--ws needs the websockets package: pip install websockets") from None
+        if max_clients < 1:
+            raise InputError(f"--max-clients must be at least 1, got {max_clients}")
         self.host = host
+        self.max_clients = int(max_clients)
+        self.refused = 0
+        self._allow_origins = tuple(allow_origins)
+        self._policy: AccessPolicy | None = None
+        self._open = 0  # TCP connections now open, handshaking or not (server thread only)
         self.stats = SinkStats("ws")
         self._clients: set[_Client] = set()
         self._pending: tuple[dict[str, Any], float] | None = None
@@ -101,7 +133,7 @@ class WebSocketSink:
     @property
     def url(self) -> str:
         """Where a receiver on this computer connects."""
-        host = "127.0.0.1" if self.host in ("", "0.0.0.0") else self.host
+        host = {"": "127.0.0.1", "0.0.0.0": "127.0.0.1", "::": "::1"}.get(self.host, self.host)
         return f"ws://[{host}]:{self.port}/" if ":" in host else f"ws://{host}:{self.port}/"
 
     @property
@@ -148,11 +180,37 @@ class WebSocketSink:
     # ----------------------------------------------------------- server thread
 
     def _run(self, port: int) -> None:
-        from websockets.asyncio.server import serve
+        from websockets.asyncio.server import ServerConnection, serve
+
+        sink = self
+
+        class CountedConnection(ServerConnection):
+            """Counts TCP connections from accept to close, handshake included."""
+
+            def connection_made(self, transport: asyncio.BaseTransport) -> None:
+                sink._open += 1
+                super().connection_made(transport)
+                if sink._open > 2 * sink.max_clients:  # a flood: no time for a 503
+                    sink.refused += 1
+                    transport.abort()  # type: ignore[attr-defined]
+
+            def connection_lost(self, exc: Exception | None) -> None:
+                sink._open -= 1
+                super().connection_lost(exc)
 
         async def start() -> Any:
             return await serve(
-                self._handle, self.host, port, compression=None, close_timeout=CLOSE_TIMEOUT_S
+                self._handle,
+                self.host,
+                port,
+                compression=None,
+                close_timeout=CLOSE_TIMEOUT_S,
+                process_request=self._admit,
+                open_timeout=HANDSHAKE_TIMEOUT_S,
+                ping_interval=IDLE_TIMEOUT_S / 2,
+                ping_timeout=IDLE_TIMEOUT_S / 2,
+                create_connection=CountedConnection,
+                backlog=LISTEN_BACKLOG,
             )
 
         asyncio.set_event_loop(self._loop)
@@ -162,6 +220,9 @@ class WebSocketSink:
             self._error = exc
             self._started.set()
             return
+        self._policy = AccessPolicy(
+            self.host, self._bound_port(), allow_origins=self._allow_origins
+        )
         self._started.set()
         self._loop.run_forever()
         # stopped by close(): let cancelled tasks finish their clean-up
@@ -185,6 +246,28 @@ class WebSocketSink:
                 self.stats.dropped_one()
             client.slot = (message, arrival_s)
             client.ready.set()
+
+    def _admit(self, connection: Any, request: Any) -> Any:
+        """The handshake's checks: None lets it through, a response refuses it."""
+        from http import HTTPStatus
+
+        policy = self._policy
+        hosts = request.headers.get_all("Host")
+        origins = request.headers.get_all("Origin")
+        refusal: tuple[HTTPStatus, str] | None = None
+        if policy is None or len(hosts) != 1 or not policy.host_ok(hosts[0]):
+            refusal = (HTTPStatus.FORBIDDEN, "Forbidden: unknown Host; connect to 127.0.0.1\n")
+        elif len(origins) > 1 or not policy.origin_ok(origins[0] if origins else None):
+            refusal = (
+                HTTPStatus.FORBIDDEN,
+                "Forbidden: a page of another origin may not read the pose stream\n",
+            )
+        elif self._open > self.max_clients:
+            refusal = (HTTPStatus.SERVICE_UNAVAILABLE, "Too many clients; try again later\n")
+        if refusal is None:
+            return None
+        self.refused += 1
+        return connection.respond(*refusal)
 
     async def _handle(self, connection: Any) -> None:
         from websockets.exceptions import ConnectionClosed

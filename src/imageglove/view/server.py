@@ -11,8 +11,19 @@ from a recording through :class:`Replay`. The server is the standard library's
                     camera size (:func:`scene_config`)
 ``/events``         Server-Sent Events, one JSON message per frame (:func:`frame_event`)
 ``/video.mjpg``     the overlay image (or the camera image) as multipart MJPEG
-``/control``        POST ``{"action": "play" | "pause" | "seek", "fraction": 0..1}`` (replays)
+``/control``        POST ``{"action": "play" | "pause" | "seek", "fraction": 0..1}`` (replays),
+                    with the run's token (:attr:`LiveView.token`, in the page) in the
+                    ``X-Imageglove-Token`` header
 ==================  =========================================================================
+
+Who may connect (``streams.access``): a request whose ``Host`` is not this server (DNS
+rebinding), whose ``Origin`` is another site's, or that a browser marks cross-site
+(``Sec-Fetch-Site``; only navigating to the page itself may come from a link elsewhere)
+gets 403, and so does a ``/control`` without the token. At most ``max_clients``
+connections are served at once (each has a thread); more get 503. A request must arrive
+whole within ``access.HANDSHAKE_TIMEOUT_S`` and a connection that moves nothing for
+``access.IDLE_TIMEOUT_S`` is closed, so neither idle browsers nor slow clients hold
+threads. ``refused`` counts the refusals.
 
 :meth:`LiveView.send`, on the tracking thread, only stores the frame as the newest one and
 wakes the connections' threads; each connection sends the newest frame when its previous
@@ -23,15 +34,18 @@ threads, once per frame however many browsers watch.
 
 from __future__ import annotations
 
+import contextlib
 import errno
-import ipaddress
+import hmac
 import json
 import math
+import queue
+import secrets
 import socket
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
@@ -46,6 +60,13 @@ from imageglove.glove import GloveProfile
 from imageglove.hand import DIGITS, JOINT_NAMES
 from imageglove.io.posestream import iter_records, read_pose_stream
 from imageglove.streams import LiveOutput, PoseSink, SinkStats
+from imageglove.streams.access import (
+    HANDSHAKE_TIMEOUT_S,
+    IDLE_TIMEOUT_S,
+    LISTEN_BACKLOG,
+    MAX_CLIENTS,
+    AccessPolicy,
+)
 
 #: Skin colour of the 3D hand (the renderer's, ``synth.render.SKIN_RGB``).
 SKIN_RGB = (222, 172, 140)
@@ -74,7 +95,32 @@ _STATIC = {
 
 _BOUNDARY = "imageglove-frame-7c2f9e"
 
-_LOOPBACK_NAMES = {"localhost", "127.0.0.1", "::1"}
+#: Where the page carries the run's token (``static/index.html``), and the header the page
+#: sends it back in.
+_TOKEN_SLOT = b'<meta name="imageglove-token" content="">'
+TOKEN_HEADER = "X-Imageglove-Token"
+
+#: Seconds a refused connection is kept half-closed so that its 503 is read, not reset.
+_REFUSED_LINGER_S = 1.0
+#: Refused connections kept lingering at most; beyond, they are closed at once.
+_REFUSED_LINGER_MAX = 64
+#: Seconds between the watchdog's looks at request deadlines.
+_WATCHDOG_S = 0.25
+
+_BUSY_TEXT = b"Too many clients; try again later\n"
+_BUSY = (
+    b"HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\n"
+    b"Content-Length: %d\r\nConnection: close\r\n\r\n%s" % (len(_BUSY_TEXT), _BUSY_TEXT)
+)
+
+#: Headers on every answer: no other site may frame the page (its buttons would be
+#: clickable through a decoy), guess types or learn where it came from.
+_SAFE_HEADERS = (
+    ("X-Frame-Options", "DENY"),
+    ("Content-Security-Policy", "frame-ancestors 'none'"),
+    ("X-Content-Type-Options", "nosniff"),
+    ("Referrer-Policy", "no-referrer"),
+)
 
 
 # --------------------------------------------------------------------------- the page's data
@@ -277,9 +323,83 @@ class _Subscriber:
         self.video = video
 
 
+class _Workers:
+    """The threads that serve the connections: made when every one is busy, up to
+    ``limit``, and then kept, each serving one connection after another.
+
+    A thread per connection, started and ended (``ThreadingMixIn``), costs memory that the
+    C library does not all give back: a view that browsers keep reconnecting to (a page
+    reloaded, a program polling) grew by a fraction of a megabyte a minute.
+    """
+
+    def __init__(
+        self, serve: Callable[[Any, Any], None], limit: int, *, done: Callable[[], None]
+    ) -> None:
+        self._serve = serve
+        self._done = done
+        self._limit = limit
+        self._queue: queue.SimpleQueue[tuple[Any, Any] | None] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._idle = 0  # waiting for a connection and not yet promised one
+        self._threads: list[threading.Thread] = []
+
+    def submit(self, request: Any, client_address: Any) -> None:
+        """Serve a connection on an idle thread, or a new one. The caller admits at most
+        ``limit`` connections at once, so one of the two is always there."""
+        with self._lock:
+            if self._idle > 0:
+                self._idle -= 1
+                self._queue.put((request, client_address))
+                return
+            if len(self._threads) >= self._limit:
+                raise RuntimeError("more connections than threads")
+            t = threading.Thread(
+                target=self._run,
+                args=((request, client_address),),
+                name=f"imageglove-view-{len(self._threads)}",
+                daemon=True,
+            )
+            self._threads.append(t)
+        t.start()
+
+    def _run(self, item: tuple[Any, Any] | None) -> None:
+        while item is not None:
+            try:
+                self._serve(*item)
+            finally:
+                with self._lock:
+                    self._idle += 1
+                self._done()  # only now: the next connection admitted finds this thread idle
+            item = self._queue.get()
+
+    def close(self, timeout_s: float) -> None:
+        """End the threads (their connections must be ending) and join them."""
+        with self._lock:
+            threads = list(self._threads)
+        for _ in threads:
+            self._queue.put(None)
+        deadline = time.monotonic() + timeout_s
+        for t in threads:
+            t.join(max(deadline - time.monotonic(), 0.0))
+
+
 class _Server(ThreadingHTTPServer):
     daemon_threads = True
+    request_queue_size = LISTEN_BACKLOG
     view: LiveView
+    workers: _Workers
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        # On the accepting thread: a connection beyond the cap gets no thread at all.
+        if not self.view._admit():
+            self.view._refuse_busy(request)
+            return
+        try:
+            self.workers.submit(request, client_address)
+        except BaseException:
+            self.view._release()
+            self.shutdown_request(request)
+            raise
 
     def server_bind(self) -> None:
         # HTTPServer.server_bind looks up the host's FQDN, which may wait for DNS.
@@ -307,6 +427,7 @@ class LiveView:
     port : TCP port; 0 picks a free one (read it back from :attr:`port`)
     title : shown in the page's header
     port_option : the command-line option that sets the port, named in the error message
+    max_clients : most connections served at once; more are refused with 503
 
     Raises
     ------
@@ -331,7 +452,10 @@ class LiveView:
         port: int = 0,
         title: str = "imageglove live view",
         port_option: str = "--view PORT",
+        max_clients: int = MAX_CLIENTS,
     ) -> None:
+        if max_clients < 1:
+            raise InputError(f"--max-clients must be at least 1, got {max_clients}")
         self.glove = glove
         self.camera = camera
         self.host = host
@@ -352,6 +476,16 @@ class LiveView:
         self._latency_lock = threading.Lock()
         self._connections: set[socket.socket] = set()
         self._connections_lock = threading.Lock()
+        self.max_clients = int(max_clients)
+        self.refused = 0
+        #: This run's secret: the page carries it, ``/control`` requires it.
+        self.token = secrets.token_urlsafe(24)
+        page = (resources.files("imageglove.view") / "static" / "index.html").read_bytes()
+        slot = _TOKEN_SLOT.replace(b'content=""', f'content="{self.token}"'.encode())
+        self._page = page.replace(_TOKEN_SLOT, slot)
+        self._active = 0  # connections with a thread (under _connections_lock)
+        self._deadlines: dict[socket.socket, float] = {}  # request must be read by then
+        self._lingering: list[tuple[float, socket.socket]] = []
         self._controls: ViewControls | None = None
         self._closing = False
         self._closed = False
@@ -367,19 +501,27 @@ class LiveView:
                 f"cannot serve the live view on {host}:{port} ({exc.strerror or exc}); check --host"
             ) from None
         self._server.view = self
+        self._server.workers = _Workers(
+            self._server.process_request_thread, self.max_clients, done=self._release
+        )
         self.port: int = int(self._server.server_address[1])
-        self._check_host = _is_loopback(host)
+        self._policy = AccessPolicy(host, self.port)
         self._thread = threading.Thread(
             target=self._server.serve_forever,
             kwargs={"poll_interval": 0.1},
             name="imageglove-view",
             daemon=True,
         )
+        self._watchdog_stop = threading.Event()
+        self._watchdog = threading.Thread(
+            target=self._watch, name="imageglove-view-watchdog", daemon=True
+        )
         self._thread.start()
+        self._watchdog.start()
 
     @property
     def url(self) -> str:
-        host = "127.0.0.1" if self.host in ("", "0.0.0.0") else self.host
+        host = {"": "127.0.0.1", "0.0.0.0": "127.0.0.1", "::": "::1"}.get(self.host, self.host)
         if ":" in host:
             host = f"[{host}]"
         return f"http://{host}:{self.port}/"
@@ -446,8 +588,15 @@ class LiveView:
                 sock.shutdown(socket.SHUT_RDWR)
             except OSError:
                 pass
-        self._server.server_close()  # joins the connections' threads
+        self._server.server_close()
         self._thread.join()
+        self._server.workers.close(timeout_s=2 * IDLE_TIMEOUT_S)
+        self._watchdog_stop.set()
+        self._watchdog.join()
+        with self._connections_lock:
+            lingering, self._lingering = self._lingering, []
+        for _, sock in lingering:
+            sock.close()
 
     def __enter__(self) -> LiveView:
         return self
@@ -538,21 +687,77 @@ class LiveView:
     def _unregister(self, sock: socket.socket) -> None:
         with self._connections_lock:
             self._connections.discard(sock)
+            self._deadlines.pop(sock, None)
 
+    # ----------------------------------------------------------- admission and timeouts
 
-def _is_loopback(host: str) -> bool:
-    if host in _LOOPBACK_NAMES:
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    def _admit(self) -> bool:
+        """Take a connection slot (accepting thread); False when all are taken."""
+        with self._connections_lock:
+            if self._active >= self.max_clients:
+                return False
+            self._active += 1
+            return True
+
+    def _release(self) -> None:
+        with self._connections_lock:
+            self._active -= 1
+
+    def _refuse_busy(self, sock: socket.socket) -> None:
+        """Answer 503 without blocking the accepting thread, then let the watchdog close
+        the socket once the client has had time to read it (closing a socket with its
+        request unread would reset the connection and lose the answer)."""
+        self.refused += 1
+        try:
+            sock.setblocking(False)
+            with contextlib.suppress(BlockingIOError):
+                sock.recv(65536)
+            sock.send(_BUSY)
+            sock.shutdown(socket.SHUT_WR)
+        except OSError:
+            sock.close()
+            return
+        with self._connections_lock:
+            if len(self._lingering) < _REFUSED_LINGER_MAX and not self._closing:
+                self._lingering.append((time.monotonic() + _REFUSED_LINGER_S, sock))
+                return
+        sock.close()
+
+    def _request_deadline(self, sock: socket.socket, seconds: float | None) -> None:
+        """From now the request on ``sock`` must be read within ``seconds`` (None: it has
+        been; the connection may now stream for as long as the browser reads)."""
+        with self._connections_lock:
+            if seconds is None:
+                self._deadlines.pop(sock, None)
+            else:
+                self._deadlines[sock] = time.monotonic() + seconds
+
+    def _watch(self) -> None:
+        """Cut the connections whose request is late (a client sending its headers a byte
+        at a time holds a thread as surely as an idle one) and close refused ones."""
+        while not self._watchdog_stop.wait(_WATCHDOG_S):
+            now = time.monotonic()
+            with self._connections_lock:
+                late = [s for s, t in self._deadlines.items() if t <= now]
+                for s in late:
+                    del self._deadlines[s]
+                done = [s for t, s in self._lingering if t <= now]
+                self._lingering = [(t, s) for t, s in self._lingering if t > now]
+            for s in late:
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)  # the handler's read returns: it ends
+            for s in done:
+                with contextlib.suppress(OSError):
+                    s.recv(65536)
+                s.close()
 
 
 class _Handler(BaseHTTPRequestHandler):
     server: _Server
     server_version = "imageglove"
     sys_version = ""
+    #: socket timeout: a browser that reads nothing for this long is cut
+    timeout = IDLE_TIMEOUT_S
 
     def setup(self) -> None:
         super().setup()
@@ -564,21 +769,50 @@ class _Handler(BaseHTTPRequestHandler):
         finally:
             self.server.view._unregister(self.connection)
 
+    def handle_one_request(self) -> None:
+        view = self.server.view
+        view._request_deadline(self.connection, HANDSHAKE_TIMEOUT_S)
+        try:
+            super().handle_one_request()
+        finally:
+            view._request_deadline(self.connection, None)
+
     def log_message(self, format: str, *args: Any) -> None:
         pass  # a request log on stderr would bury the tracker's own output
 
-    def _host_ok(self) -> bool:
-        """On a loopback binding, only pages served from this computer may read the
-        stream: a foreign Host header is a DNS-rebinding page."""
-        if not self.server.view._check_host:
-            return True
-        host = (self.headers.get("Host") or "").strip().lower()
-        name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
-        name = name.strip("[]")
-        if _is_loopback(name):
-            return True
-        self.send_error(403, "Forbidden: open the view at 127.0.0.1")
+    def end_headers(self) -> None:
+        for name, value in _SAFE_HEADERS:
+            self.send_header(name, value)
+        super().end_headers()
+
+    def _refuse(self, status: int, why: str) -> bool:
+        self.server.view.refused += 1
+        self.close_connection = True
+        self.send_error(status, why)
         return False
+
+    def _allowed(self, *, page: bool = False, control: bool = False) -> bool:
+        """The request's Host, Origin and Sec-Fetch-Site (``streams.access``) and, for
+        ``/control``, the run's token; refuses (403) and returns False when one fails."""
+        view = self.server.view
+        policy = view._policy
+        hosts = self.headers.get_all("Host") or []
+        if len(hosts) != 1 or not policy.host_ok(hosts[0]):
+            return self._refuse(403, f"Forbidden: unknown Host; open the view at {view.url}")
+        origins = self.headers.get_all("Origin") or []
+        if len(origins) > 1 or not policy.origin_ok(origins[0] if origins else None):
+            return self._refuse(403, "Forbidden: a page of another origin may not use the view")
+        site = (self.headers.get("Sec-Fetch-Site") or "").strip().lower()
+        # A link on another site may open the page (it cannot read it); nothing else that
+        # a browser marks cross-site or same-site (another port) is served.
+        navigating = page and (self.headers.get("Sec-Fetch-Mode") or "").lower() == "navigate"
+        if site not in ("", "same-origin", "none") and not navigating:
+            return self._refuse(403, "Forbidden: a cross-site request")
+        if control:
+            token = (self.headers.get(TOKEN_HEADER) or "").strip()
+            if not hmac.compare_digest(token.encode(), view.token.encode()):
+                return self._refuse(403, f"Forbidden: {TOKEN_HEADER} missing or wrong")
+        return True
 
     def _reply(self, body: bytes, content_type: str, status: int = 200) -> None:
         self.send_response(status)
@@ -589,12 +823,15 @@ class _Handler(BaseHTTPRequestHandler):
         self.wfile.write(body)
 
     def do_GET(self) -> None:
-        if not self._host_ok():
-            return
         view = self.server.view
+        view._request_deadline(self.connection, None)  # the request is in
         path = self.path.split("?", 1)[0]
+        if not self._allowed(page=path in ("/", "/index.html")):
+            return
         try:
-            if path in _STATIC:
+            if path in ("/", "/index.html"):
+                self._reply(view._page, "text/html; charset=utf-8")
+            elif path in _STATIC:
                 name, ctype = _STATIC[path]
                 body = (resources.files("imageglove.view") / "static" / name).read_bytes()
                 self._reply(body, ctype)
@@ -610,9 +847,9 @@ class _Handler(BaseHTTPRequestHandler):
             self.close_connection = True
 
     def do_POST(self) -> None:
-        if not self._host_ok():
-            return
         view = self.server.view
+        if not self._allowed(control=self.path == "/control"):
+            return
         if self.path != "/control":
             self.send_error(404, "Not Found")
             return
@@ -620,7 +857,11 @@ class _Handler(BaseHTTPRequestHandler):
             length = int(self.headers.get("Content-Length") or 0)
             if not 0 < length <= 4096:
                 raise ValueError("body length")
+            ctype = (self.headers.get("Content-Type") or "").split(";", 1)[0].strip().lower()
+            if ctype != "application/json":
+                raise ValueError("not JSON")
             msg = json.loads(self.rfile.read(length))
+            view._request_deadline(self.connection, None)  # the request is in
             controls = view._controls
             if controls is None:
                 self.send_error(409, "Nothing to control: this is a live view")
@@ -640,6 +881,12 @@ class _Handler(BaseHTTPRequestHandler):
             self.send_error(400, "Bad control message")
         except OSError:
             self.close_connection = True
+
+    def _other_method(self) -> None:
+        if self._allowed():
+            self.send_error(405, "Method Not Allowed")
+
+    do_PUT = do_DELETE = do_PATCH = do_OPTIONS = _other_method
 
     def _stream_headers(self, content_type: str, sndbuf: int) -> None:
         self.connection.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, sndbuf)
@@ -857,6 +1104,7 @@ def open_replay(
     loop: bool = True,
     speed: float = 1.0,
     port_option: str = "--port PORT",
+    max_clients: int = MAX_CLIENTS,
 ) -> tuple[LiveView, Replay]:
     """``imageglove view poses.jsonl``: a :class:`LiveView` and a started :class:`Replay` of
     the recording into it, with the page's play/pause/seek wired to the replay. Close the
@@ -869,6 +1117,7 @@ def open_replay(
         port=port,
         title=f"imageglove view: {Path(path).name}",
         port_option=port_option,
+        max_clients=max_clients,
     )
     try:
         player = Replay(records, view, loop=loop, speed=speed)

@@ -470,8 +470,13 @@
   }
 
   let seeking = false;
+  // The server refuses a control request without this run's token (it is in the page, which
+  // no other site can read): a page of another site cannot pause or seek our replay.
+  const TOKEN = document.querySelector('meta[name="imageglove-token"]').content;
   function control(msg) {
-    return fetch("control", { method: "POST", headers: { "Content-Type": "application/json" },
+    return fetch("control", { method: "POST",
+                              headers: { "Content-Type": "application/json",
+                                         "X-Imageglove-Token": TOKEN },
                               body: JSON.stringify(msg) }).catch(() => null);
   }
   $("play").addEventListener("click", () => {
