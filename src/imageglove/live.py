@@ -28,13 +28,14 @@ from imageglove.io.posestream import hand_pose_record
 from imageglove.io.sources import Frame
 from imageglove.overlay import annotate
 from imageglove.pipeline import HandPose, Tracker
-from imageglove.streams import LiveOutput, PoseSink
+from imageglove.streams import LiveOutput, PoseSink, RecentSamples
 
 
 @dataclass(frozen=True)
 class LiveSummary:
     """What a run did: ``frames`` tracked; ``stopped`` why it ended ("end of input",
-    "frame limit", "interrupted"); ``processing_ms_median`` tracking alone;
+    "frame limit", "interrupted"); ``processing_ms_median`` tracking alone (over the newest
+    ``streams.RECENT_SAMPLES`` frames of a longer run);
     ``overlay_ms_median`` drawing the overlay (NaN when none was drawn); ``wall_s`` from
     the first frame to the last."""
 
@@ -78,8 +79,9 @@ def run_live(
     InputError
         A frame the tracker cannot read (the message names it); poses sent before it stay.
     """
-    processing: list[float] = []
-    drawing: list[float] = []
+    # the newest frames' times only: a live run may last for hours
+    processing = RecentSamples()
+    drawing = RecentSamples()
     n = 0
     stopped = "end of input"
     t_first = t_last = math.nan
@@ -92,11 +94,11 @@ def run_live(
                 raise InputError(f"frame {frame.index}: {exc}") from None
             pose = replace(pose, frame_index=frame.index)
             t1 = time.perf_counter()
-            processing.append((t1 - t0) * 1e3)
+            processing.add((t1 - t0) * 1e3)
             overlay = None
             if draw_overlay:
                 overlay = annotate(frame.image_bgr, pose, camera, glove)
-                drawing.append((time.perf_counter() - t1) * 1e3)
+                drawing.add((time.perf_counter() - t1) * 1e3)
             # a file's frames "arrive" when the loop takes them
             arrival = frame.arrival_s if math.isfinite(frame.arrival_s) else t0
             out = LiveOutput(

@@ -39,16 +39,43 @@ class LiveOutput:
     overlay_bgr: np.ndarray | None = None
 
 
+#: Samples a long-running series keeps (latencies, processing times): the newest this
+#: many, some nine minutes of a 30 fps stream. A run of hours then holds its memory flat
+#: (an unbounded list grew a live run by a quarter of a megabyte a minute).
+RECENT_SAMPLES = 16384
+
+
+class RecentSamples(list[float]):
+    """A list of the newest ``capacity`` values of a series: :meth:`add` appends until it
+    is full, then overwrites the oldest. Once full its order is not the series' order;
+    medians and percentiles do not care."""
+
+    def __init__(self, capacity: int = RECENT_SAMPLES) -> None:
+        super().__init__()
+        if capacity < 1:
+            raise ValueError(f"capacity must be at least 1, got {capacity}")
+        self.capacity = capacity
+        self.added = 0  # values ever added
+
+    def add(self, value: float) -> None:
+        if len(self) < self.capacity:
+            self.append(value)
+        else:
+            self[self.added % self.capacity] = value
+        self.added += 1
+
+
 @dataclass
 class SinkStats:
     """What a sink did: frames ``sent``, frames ``dropped`` (a receiver too slow or gone),
-    and ``latency_ms`` per sent frame (arrival to the OS, milliseconds). Thread-safe:
-    sinks that send from their own thread call :meth:`sent_one` there."""
+    and ``latency_ms`` per sent frame (arrival to the OS, milliseconds; the newest
+    :data:`RECENT_SAMPLES` of them). Thread-safe: sinks that send from their own thread
+    call :meth:`sent_one` there."""
 
     name: str
     sent: int = 0
     dropped: int = 0
-    latency_ms: list[float] = field(default_factory=list)
+    latency_ms: RecentSamples = field(default_factory=RecentSamples)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def sent_one(self, arrival_s: float) -> None:
@@ -56,7 +83,7 @@ class SinkStats:
         with self._lock:
             self.sent += 1
             if arrival_s == arrival_s:  # not NaN
-                self.latency_ms.append((now - arrival_s) * 1e3)
+                self.latency_ms.add((now - arrival_s) * 1e3)
 
     def dropped_one(self, n: int = 1) -> None:
         with self._lock:
