@@ -119,6 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     # ``handler`` (a function of the parsed arguments returning the exit code).
     from imageglove.cli import (
         bench_latency,
+        bench_soak,
         calibrate_camera,
         calibrate_colors,
         calibrate_hand,
@@ -132,6 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     track.register(sub)
     export.register(sub)
     bench_latency.register(sub)
+    bench_soak.register(sub)
     view.register(sub)
     kit.register(sub)
     c = sub.add_parser("calibrate", help="measure the camera, the cap colours or the hand")
