@@ -3,8 +3,6 @@ figure itself comes from a run of many minutes: docs/benchmark.md, "Soak")."""
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import json
 import math
 import os
@@ -15,7 +13,6 @@ import numpy as np
 import pytest
 
 from imageglove.cli import main
-from imageglove.live import keep_frame_buffers_off_the_heap
 from imageglove.soak import (
     SoakConfig,
     SoakReport,
@@ -100,39 +97,3 @@ def test_bench_soak_refuses_a_bad_duration(capsys: pytest.CaptureFixture[str]) -
         main(["bench-soak", "--minutes", "0"])
     assert info.value.code == 2
     assert "--minutes: must be a positive number" in capsys.readouterr().err
-
-
-class _MallInfo2(ctypes.Structure):
-    _fields_ = [
-        (name, ctypes.c_size_t)
-        for name in (
-            "arena",
-            "ordblks",
-            "smblks",
-            "hblks",
-            "hblkhd",
-            "usmblks",
-            "fsmblks",
-            "uordblks",
-            "fordblks",
-            "keepcost",
-        )
-    ]
-
-
-def test_live_runs_give_frame_sized_blocks_pages_of_their_own() -> None:
-    """The soak's finding: glibc's rising mmap threshold let frame buffers fragment the heap.
-    With the threshold held, a frame-sized block is a mapping of its own (glibc's mallinfo2
-    counts it in ``hblks``) and goes back to the system when freed."""
-    libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-    if not hasattr(libc, "mallinfo2"):
-        pytest.skip("needs glibc 2.33 or later (mallinfo2)")
-    libc.mallinfo2.restype = _MallInfo2
-    # what a live run did before: free a frame, and glibc raises its threshold past it
-    np.ones((480, 640, 3), np.uint8).sum()
-    assert keep_frame_buffers_off_the_heap()
-    before = libc.mallinfo2().hblks
-    frame = np.empty((480, 640, 3), np.uint8)
-    assert libc.mallinfo2().hblks == before + 1
-    del frame
-    assert libc.mallinfo2().hblks == before

@@ -14,8 +14,6 @@ tracker and the sinks (``imageglove.streams``):
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import math
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -31,32 +29,6 @@ from imageglove.io.sources import Frame
 from imageglove.overlay import annotate
 from imageglove.pipeline import HandPose, Tracker
 from imageglove.streams import LiveOutput, PoseSink, RecentSamples
-
-#: Allocations of this many bytes or more get pages of their own from the C library
-#: (glibc's ``M_MMAP_THRESHOLD``, held at glibc's own starting value for a live run).
-MMAP_THRESHOLD_BYTES = 128 * 1024
-_M_MMAP_THRESHOLD = -3  # <malloc.h>
-
-
-def keep_frame_buffers_off_the_heap() -> bool:
-    """Have glibc give every block of :data:`MMAP_THRESHOLD_BYTES` or more (a frame, its
-    overlay, its grey image) pages of its own, returned to the system when freed.
-
-    glibc starts with that threshold but raises it each time a program frees such a block,
-    so after a few frames a live run's frame-sized buffers were carved from the heap,
-    between small objects that live on, and the heap grew by 0.3 to 0.5 MB a minute that
-    it could never give back (``imageglove bench-soak``: resident memory flat with the
-    threshold held, growing without). Holding it costs a page mapping per large block.
-    Process-wide and idempotent; False where the C library is not glibc.
-    """
-    name = ctypes.util.find_library("c")
-    try:
-        mallopt = ctypes.CDLL(name).mallopt if name else None
-    except (OSError, AttributeError):
-        mallopt = None
-    if mallopt is None:
-        return False
-    return bool(mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES))
 
 
 @dataclass(frozen=True)
@@ -107,8 +79,7 @@ def run_live(
     InputError
         A frame the tracker cannot read (the message names it); poses sent before it stay.
     """
-    keep_frame_buffers_off_the_heap()  # a live run may last for hours: memory stays flat
-    # the newest frames' times only, for the same reason
+    # the newest frames' times only: a live run may last for hours
     processing = RecentSamples()
     drawing = RecentSamples()
     n = 0

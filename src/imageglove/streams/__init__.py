@@ -40,9 +40,10 @@ class LiveOutput:
 
 
 #: Samples a long-running series keeps (latencies, processing times): the newest this
-#: many, some nine minutes of a 30 fps stream. A run of hours then holds its memory flat
-#: (an unbounded list grew a live run by a quarter of a megabyte a minute).
-RECENT_SAMPLES = 16384
+#: many, about a minute of a 30 fps stream. A run of hours then holds its memory flat
+#: after its first minute (an unbounded list grew a live run by some 0.2 MB a minute;
+#: 16384 samples still did for the first 10 to 20 minutes of ``imageglove bench-soak``).
+RECENT_SAMPLES = 2048
 
 
 class RecentSamples(list[float]):
