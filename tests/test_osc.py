@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 from imageglove.errors import InputError
 from imageglove.hand import DIGITS, JOINT_NAMES
 from imageglove.io.posestream import pose_record
-from imageglove.streams import LiveOutput
+from imageglove.streams import RECENT_SAMPLES, LiveOutput
 from imageglove.streams.osc import (
     OscSink,
     UdpSender,
@@ -461,7 +461,7 @@ def test_absent_receiver_never_blocks_or_raises(rng: np.random.Generator) -> Non
     finally:
         sink.close()
     assert sink.stats.sent + sink.stats.dropped == 10_000
-    assert len(sink.stats.latency_ms) == sink.stats.sent
+    assert len(sink.stats.latency_ms) == min(sink.stats.sent, RECENT_SAMPLES)
 
 
 def test_receiver_that_never_reads_never_blocks_or_raises(rng: np.random.Generator) -> None:

@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation
 from imageglove.glove import GloveProfile, default_glove
 from imageglove.hand import DIGITS, Handedness
 from imageglove.io.posestream import pose_record
-from imageglove.streams import LiveOutput
+from imageglove.streams import RECENT_SAMPLES, LiveOutput
 from imageglove.streams.vmc import VMC_PORT, VmcSink, bone_names
 
 TIMEOUT_S = 5.0
@@ -416,6 +416,6 @@ def test_absent_or_stuck_receiver_never_stalls_tracking() -> None:
             finally:
                 sink.close()
             assert sink.stats.sent + sink.stats.dropped == 10_000
-            assert len(sink.stats.latency_ms) == sink.stats.sent
+            assert len(sink.stats.latency_ms) == min(sink.stats.sent, RECENT_SAMPLES)
     finally:
         stuck.close()
