@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import http.client
 import http.server
+import json
 import shutil
 import socket
 import subprocess
@@ -31,11 +32,13 @@ from imageglove.camera import CameraModel, default_camera
 from imageglove.cli import main
 from imageglove.errors import InputError
 from imageglove.glove import GloveProfile, default_glove
-from imageglove.io.posestream import PoseStreamWriter, pose_record
+from imageglove.io.posestream import PoseStreamWriter
+from imageglove.pose import HandPose
 from imageglove.streams import LiveOutput, access
 from imageglove.streams.access import AccessPolicy, exposure_warning
 from imageglove.streams.websocket import WebSocketSink
 from imageglove.view import LiveView, open_replay
+from pose_factory import make_pose
 
 TIMEOUT_S = 20.0
 CHROMIUM = Path("/usr/bin/chromium")
@@ -61,10 +64,10 @@ def camera() -> CameraModel:
     return default_camera()
 
 
-def _record(i: int = 0) -> dict[str, Any]:
+def _record(i: int = 0) -> HandPose:
     T = np.eye(4)
     T[2, 3] = 450.0
-    return pose_record(
+    return make_pose(
         frame_index=i,
         timestamp_s=i / 30,
         palm_status="measured",
@@ -184,7 +187,7 @@ def test_websocket_admits_programs_and_its_own_origin_only() -> None:
         with connect(sink.url) as client:  # a program: no Origin at all
             _wait_for(lambda: sink.clients == 1, "the client to register")
             sink.send(LiveOutput(_record(3)))
-            assert '"frame": 3' in str(client.recv(timeout=TIMEOUT_S))
+            assert json.loads(client.recv(timeout=TIMEOUT_S))["frame"] == 3
         assert _ws_status(sink.url, origin=own) == 101
         assert _ws_status(sink.url, origin=f"http://localhost:{sink.port}") == 101
         assert _ws_status(sink.url, suppress_origin=True) == 101

@@ -570,6 +570,11 @@ def _project_jacobian(
     perturbation ``(ω, v)`` of the pose that turns it by ``ω`` about ``pivot`` (3,) (the
     camera's origin when None) and moves it by ``v``: ``p ← exp(ω) (p - c) + c + v``;
     distortion included. Columns 3:6 are ``∂π/∂p``."""
+    if camera.is_fisheye:
+        uv, J = camera.project_with_jacobian(p_camera)
+        if pivot is not None:
+            J[:, :, :3] += J[:, :, 3:] @ _skew(pivot)
+        return uv, J
     uv, J = cv2.projectPoints(
         np.ascontiguousarray(p_camera),
         np.zeros(3),
