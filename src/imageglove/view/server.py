@@ -217,7 +217,7 @@ def _finite_or_none(x: float, digits: int) -> float | None:
     return round(float(x), digits) if math.isfinite(x) else None
 
 
-def _rounded_or_none(a: np.ndarray, digits: int) -> list | None:
+def _rounded_or_none(a: np.ndarray, digits: int) -> list[Any] | None:
     return np.round(a, digits).tolist() if np.all(np.isfinite(a)) else None
 
 
