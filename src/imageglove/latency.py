@@ -21,6 +21,7 @@ import http.client
 import json
 import math
 import multiprocessing
+import signal
 import socket
 import tempfile
 import threading
@@ -172,7 +173,11 @@ def _receivers_main(conn: Connection) -> None:
     where) a WebSocket client and the two HTTP streams; on "stop", every count back.
 
     A process of its own, as real receivers are: in the tracker's process their reading
-    would compete with tracking for the interpreter lock and slow it."""
+    would compete with tracking for the interpreter lock and slow it.
+
+    Ctrl-C reaches the whole process group; here it is ignored: the parent stops and
+    ends this process (``_end``)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     receivers: list[tuple[_Receiver, Callable[[], None]]] = []
     osc_rx, osc_port, osc_close = _udp_receiver("osc")
     vmc_rx, vmc_port, vmc_close = _udp_receiver("vmc")
@@ -194,9 +199,10 @@ def _receivers_main(conn: Connection) -> None:
     conn.close()
 
 
-def _end(child: Any, conn: Connection) -> None:
-    """Wait for the receivers' process (it ends after "stop"); end it if it hangs."""
-    child.join(10.0)
+def _end(child: Any, conn: Connection, interrupted: list[bool]) -> None:
+    """Wait for the receivers' process (it ends after "stop"); end it if it hangs, or at
+    once after Ctrl-C."""
+    child.join(0.0 if any(interrupted) else 10.0)
     if child.is_alive():
         child.terminate()
         child.join(5.0)
@@ -257,7 +263,14 @@ def run_latency_bench(
         tempfile.TemporaryDirectory(prefix="imageglove-latency-") as tmp,
         contextlib.ExitStack() as stack,
     ):
-        stack.callback(_end, child, conn)
+        interrupted: list[bool] = []
+        stack.callback(_end, child, conn, interrupted)
+
+        def failed(exc_type: object, *_: object) -> bool:
+            interrupted.append(exc_type is not None)  # then end the receivers at once
+            return False
+
+        stack.push(failed)
         if not conn.poll(30.0):
             raise RuntimeError("the receivers' process did not start")
         osc_port, vmc_port = conn.recv()
@@ -290,6 +303,8 @@ def run_latency_bench(
             draw_overlay=True,
             max_frames=frames,
         )
+        if summary.stopped == "interrupted":
+            raise KeyboardInterrupt  # run_live ends quietly at Ctrl-C; the bench stops
         source = grabber.stats()  # now: the camera goes on capturing while we wait
         time.sleep(0.3)  # the last frames reach the receivers
         outputs = {

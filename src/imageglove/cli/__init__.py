@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -23,6 +24,7 @@ from imageglove.cli.common import (
     nonneg_float,
     positive_float,
     positive_int,
+    save_camera_checked,
 )
 from imageglove.errors import InputError
 
@@ -148,10 +150,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_glove_init(a: argparse.Namespace) -> int:
     from imageglove.glove import MarkerSpec, default_glove, save_glove
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
 
+    refuse_overwriting_inputs([("--out", a.out)], [])
     marker = MarkerSpec(a.marker_dictionary, a.marker_id, a.marker_size_mm)
     glove = default_glove(a.hand, a.hand_length_mm, marker=marker)
-    save_glove(glove, a.out)
+    with atomic_output(a.out, what="glove profile") as tmp:
+        save_glove(glove, tmp)
     print(
         f"wrote {a.out}: {a.hand} hand, {a.hand_length_mm:g} mm, marker "
         f"{marker.dictionary} id {marker.marker_id} at {marker.size_mm:g} mm"
@@ -174,15 +179,16 @@ def cmd_render(a: argparse.Namespace) -> int:
     import cv2
 
     from imageglove.bench import render_sequence
-    from imageglove.camera import default_camera, save_camera
+    from imageglove.camera import default_camera
     from imageglove.glove import default_glove, save_glove
+    from imageglove.io.outputs import atomic_outputs, replace_folder, write_error
     from imageglove.io.posestream import PoseStreamWriter
     from imageglove.io.video import VideoSink
     from imageglove.synth.render import SceneOptions
 
     out: Path = a.out
     try:
-        (out / "frames").mkdir(parents=True, exist_ok=True)
+        out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     camera, glove = default_camera(), default_glove()
@@ -198,17 +204,33 @@ def cmd_render(a: argparse.Namespace) -> int:
         scene=SceneOptions(noise_sigma=a.noise, blur_px=a.blur),
         on_frame=prog,
     )
-    save_camera(camera, out / "camera.yaml")
-    save_glove(glove, out / "glove.toml")
-    with PoseStreamWriter(out / "truth.jsonl") as w:
-        for rec in seq.truth:
-            w.write(rec)
-    for k, img in enumerate(seq.images):
-        cv2.imwrite(str(out / "frames" / f"{k:06d}.png"), img)
-    if not a.no_video:
-        with VideoSink(out / "video.mp4", fps=a.fps, size=(camera.width, camera.height)) as v:
-            for img in seq.images:
-                v.write(img)
+    # everything is written beside its place first and put in place at the end: a run
+    # that fails (a full disk) leaves a previous render as it was
+    names = ["camera.yaml", "glove.toml", "truth.jsonl"] + ([] if a.no_video else ["video.mp4"])
+    with atomic_outputs([out / n for n in names], what="rendered sequence") as paths:
+        tmp = dict(zip(names, paths, strict=True))
+        save_camera_checked(camera, tmp["camera.yaml"])
+        save_glove(glove, tmp["glove.toml"])
+        with PoseStreamWriter(tmp["truth.jsonl"]) as w:
+            for rec in seq.truth:
+                w.write(rec)
+        frames = tmp["camera.yaml"].parent / "frames"
+        frames.mkdir()
+        for k, img in enumerate(seq.images):
+            name = f"{k:06d}.png"
+            ok, png = cv2.imencode(".png", img)  # the bytes cv2.imwrite writes
+            try:
+                if not ok:
+                    raise OSError(0, "PNG encoding failed")
+                (frames / name).write_bytes(png.tobytes())
+            except OSError as exc:
+                raise write_error(out / "frames" / name, "frame", exc) from None
+        if not a.no_video:
+            size = (camera.width, camera.height)
+            with VideoSink(tmp["video.mp4"], fps=a.fps, size=size) as v:
+                for img in seq.images:
+                    v.write(img)
+        replace_folder(frames, out / "frames")
     print(
         f"wrote {a.frames} frames of '{a.motion}' to {out}/ (frames/, "
         f"{'' if a.no_video else 'video.mp4, '}camera.yaml, glove.toml, truth.jsonl)"
@@ -216,11 +238,66 @@ def cmd_render(a: argparse.Namespace) -> int:
     return 0
 
 
+#: Largest timestamp difference (s) between a pose and its truth frame (both are written
+#: to the microsecond) for the two to be of one recording.
+SCORE_TIME_TOLERANCE_S = 1e-3
+#: Median palm errors beyond which the poses cannot be of the truth's recording: the
+#: marker gives the palm to about a millimetre and a degree, another recording (another
+#: motion at the same frame rate) to tens of them.
+SCORE_PALM_LIMIT_MM = 15.0
+SCORE_PALM_LIMIT_DEG = 10.0
+
+
+def _check_same_recording(a: argparse.Namespace, est: Any, truth: Any) -> None:
+    """Refuse (InputError) poses and a truth that are not of one recording."""
+    import numpy as np
+
+    if not any(truth.truth):
+        raise InputError(
+            f"{a.truth}: not a ground truth (no frame has a 'truth' member); give the "
+            "truth.jsonl that 'imageglove render' wrote, after the poses"
+        )
+    common, ie, it = np.intersect1d(est.frames, truth.frames, return_indices=True)
+    if common.size == 0:
+        raise InputError(
+            f"{a.poses} and {a.truth} share no frame numbers: score a pose stream "
+            "against the truth of the same recording"
+        )
+    gap = np.abs(est.timestamps_s[ie] - truth.timestamps_s[it])
+    if np.any(gap > SCORE_TIME_TOLERANCE_S):
+        k = int(np.argmax(gap))
+        raise InputError(
+            f"{a.poses} and {a.truth} are not of one recording: frame {int(common[k])} "
+            f"is at {est.timestamps_s[ie][k]:.6f} s in one and "
+            f"{truth.timestamps_s[it][k]:.6f} s in the other"
+        )
+
+
 def cmd_score(a: argparse.Namespace) -> int:
+    import math
+
     from imageglove.evaluation import format_table, json_ready, score
     from imageglove.io.posestream import read_pose_stream
 
-    summary = score(read_pose_stream(a.poses), read_pose_stream(a.truth))
+    est, truth = read_pose_stream(a.poses), read_pose_stream(a.truth)
+    _check_same_recording(a, est, truth)
+    summary = score(est, truth)
+    mm = summary.get("palm_translation_error_mm_median", math.nan)
+    deg = summary.get("palm_rotation_error_deg_median", math.nan)
+    if (math.isfinite(mm) and mm > SCORE_PALM_LIMIT_MM) or (
+        math.isfinite(deg) and deg > SCORE_PALM_LIMIT_DEG
+    ):
+        raise InputError(
+            f"{a.poses} does not look like the recording of {a.truth}: its palm is a "
+            f"median {mm:.0f} mm and {deg:.0f} deg from the truth's; score a pose stream "
+            "against the truth of the same recording"
+        )
+    if summary["frames"] < max(len(est), len(truth)):
+        print(
+            f"imageglove: note: scored the {summary['frames']} frames both hold "
+            f"({a.poses}: {len(est)}, {a.truth}: {len(truth)})",
+            file=sys.stderr,
+        )
     if a.json:
         print(json.dumps(json_ready(summary), indent=2))
     else:
@@ -279,16 +356,9 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
 
 def cmd_demo(a: argparse.Namespace) -> int:
-    import cv2
-
-    from imageglove.bench import EXPERIMENTS, render_sequence, track_sequence
-    from imageglove.camera import default_camera, save_camera
-    from imageglove.evaluation import format_table, score
-    from imageglove.glove import default_glove, save_glove
-    from imageglove.io.posestream import PoseStreamWriter, stream_from_records
-    from imageglove.io.video import VideoSink
-    from imageglove.overlay import annotate
-    from imageglove.pipeline import Method
+    from imageglove.camera import default_camera
+    from imageglove.glove import default_glove
+    from imageglove.io.outputs import atomic_outputs
 
     out: Path = a.out
     try:
@@ -296,8 +366,32 @@ def cmd_demo(a: argparse.Namespace) -> int:
     except OSError as exc:
         raise InputError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     camera, glove = default_camera(), default_glove()
-    save_camera(camera, out / "camera.yaml")
-    save_glove(glove, out / "glove.toml")
+    names = ["camera.yaml", "glove.toml", "poses.jsonl", "truth.jsonl", "annotated.mp4"]
+    # written beside their places and put in place at the end (a failed run leaves a
+    # previous demo's files as they were)
+    with atomic_outputs([out / n for n in names], what="demo output") as paths:
+        _demo(a, camera, glove, dict(zip(names, paths, strict=True)))
+    print(
+        f"wrote {out}/annotated.mp4, {out}/poses.jsonl, {out}/truth.jsonl, "
+        f"{out}/camera.yaml, {out}/glove.toml"
+    )
+    print(f"score it again: imageglove score {out}/poses.jsonl {out}/truth.jsonl")
+    return 0
+
+
+def _demo(a: argparse.Namespace, camera: Any, glove: Any, tmp: dict[str, Path]) -> None:
+    import cv2
+
+    from imageglove.bench import EXPERIMENTS, render_sequence, track_sequence
+    from imageglove.evaluation import format_table, score
+    from imageglove.glove import save_glove
+    from imageglove.io.posestream import PoseStreamWriter, stream_from_records
+    from imageglove.io.video import VideoSink
+    from imageglove.overlay import annotate
+    from imageglove.pipeline import Method
+
+    save_camera_checked(camera, tmp["camera.yaml"])
+    save_glove(glove, tmp["glove.toml"])
     method = Method(a.method)
     cv2.setNumThreads(1)
     total = a.frames * len(EXPERIMENTS)
@@ -309,9 +403,9 @@ def cmd_demo(a: argparse.Namespace) -> int:
         f"method '{method.value}', camera {camera.width}x{camera.height} (no camera needed)"
     )
     with (
-        PoseStreamWriter(out / "poses.jsonl") as poses,
-        PoseStreamWriter(out / "truth.jsonl") as truth_w,
-        VideoSink(out / "annotated.mp4", fps=30.0, size=(camera.width, camera.height)) as video,
+        PoseStreamWriter(tmp["poses.jsonl"]) as poses,
+        PoseStreamWriter(tmp["truth.jsonl"]) as truth_w,
+        VideoSink(tmp["annotated.mp4"], fps=30.0, size=(camera.width, camera.height)) as video,
     ):
         render_prog = Progress(total, "render")
         track_prog = Progress(total, "track ")
@@ -347,12 +441,6 @@ def cmd_demo(a: argparse.Namespace) -> int:
     print()
     print(format_table(columns))
     print()
-    print(
-        f"wrote {out}/annotated.mp4, {out}/poses.jsonl, {out}/truth.jsonl, "
-        f"{out}/camera.yaml, {out}/glove.toml"
-    )
-    print(f"score it again: imageglove score {out}/poses.jsonl {out}/truth.jsonl")
-    return 0
 
 
 COMMANDS = {
@@ -363,24 +451,66 @@ COMMANDS = {
 }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+#: Exit code after a closed pipe (128 + SIGPIPE, what a shell reports for a killed writer).
+EXIT_PIPE = 141
+#: Exit code after Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+
+
+def _quiet_closed_pipe() -> None:
+    """stdout (or stderr) went to a pipe that was closed (``imageglove bench | head``):
+    point both at /dev/null so that nothing more, not even Python's flush at exit, tries
+    to write to it (the recipe of Python's ``signal`` documentation)."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            os.dup2(devnull, stream.fileno())
+        except (OSError, ValueError, AttributeError):
+            pass  # not a real file (a test's capture)
+    os.close(devnull)
+
+
+def _run(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    handler = getattr(args, "handler", None)
+    if handler is not None:
+        return int(handler(args))
+    if args.command == "glove":
+        return {"init": cmd_glove_init, "check": cmd_glove_check}[args.glove_command](args)
+    return COMMANDS[args.command](args)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; its exit code: 0 success, 1 a check failed or a camera went away,
+    2 bad input (one line on stderr), 130 Ctrl-C, 141 the output pipe was closed."""
     try:
-        handler = getattr(args, "handler", None)
-        if handler is not None:
-            return int(handler(args))
-        if args.command == "glove":
-            return {"init": cmd_glove_init, "check": cmd_glove_check}[args.glove_command](args)
-        return COMMANDS[args.command](args)
-    except InputError as exc:
-        print(f"imageglove: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
-    except KeyboardInterrupt:
-        print(
-            "imageglove: interrupted; files written so far are complete up to the last frame",
-            file=sys.stderr,
-        )
-        return 130
+        try:
+            code = _run(argv)
+            sys.stdout.flush()  # a closed pipe shows here, not at exit
+            return code
+        except SystemExit:  # --help, --version, a usage error: flush inside the guard
+            sys.stdout.flush()
+            raise
+        except InputError as exc:
+            print(f"imageglove: error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        except KeyboardInterrupt:
+            print(
+                "imageglove: interrupted; files written so far are complete up to the last frame",
+                file=sys.stderr,
+            )
+            return EXIT_INTERRUPTED
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            # what the commands do not foresee (a file vanished, a device error): one
+            # line all the same
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"imageglove: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            return EXIT_INPUT
+    except BrokenPipeError:
+        _quiet_closed_pipe()
+        return EXIT_PIPE
 
 
 if __name__ == "__main__":

@@ -24,7 +24,13 @@ from imageglove.calibrate.camera import (
     iter_image_files,
     write_camera_file,
 )
-from imageglove.cli.common import camera_device, nonneg_float, positive_float, positive_int
+from imageglove.cli.common import (
+    camera_device,
+    check_camera_file,
+    nonneg_float,
+    positive_float,
+    positive_int,
+)
 from imageglove.errors import InputError
 
 #: Live capture defaults: views to keep, and the most time to spend collecting them.
@@ -125,6 +131,9 @@ def run(a: argparse.Namespace) -> int:
         raise InputError("give photos of the board (IMAGES...) or --camera N for live capture")
     if not live and (a.views is not None or a.time_limit is not None):
         raise InputError("--views and --time-limit apply to live capture (--camera N) only")
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
+
+    refuse_overwriting_inputs([("--out", a.out)], list(a.images))
     if live:
         result = _calibrate_live(
             a.camera_index,
@@ -145,7 +154,9 @@ def run(a: argparse.Namespace) -> int:
             criteria=criteria,
             drop_outliers=a.drop_outliers,
         )
-    write_camera_file(result, a.out)
+    with atomic_output(a.out, what="camera file") as tmp:
+        write_camera_file(result, tmp)
+        check_camera_file(tmp, result.camera)  # FileStorage reports no full disk
     if a.json:
         print(json.dumps(report_dict(result, a.out), indent=2))
     else:

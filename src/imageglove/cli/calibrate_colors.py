@@ -149,21 +149,30 @@ def run(a: argparse.Namespace) -> int:
 
     glove = load_glove(a.glove)
     camera = load_camera(a.calibration) if a.calibration is not None else default_camera()
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs, same_file
+
     for p in a.inputs:
         if not p.exists():
             raise InputError(f"{p}: no such video file, image folder or image")
-    cal = calibrate_colors(_frames(list(a.inputs), a.frames), camera, glove, max_frames=a.frames)
     out: Path = a.out if a.out is not None else a.glove
-    if out.resolve() == a.glove.resolve():
-        backup = a.glove.with_name(a.glove.name + ".bak")
-        try:
-            shutil.copyfile(a.glove, backup)
-        except OSError as exc:
-            raise InputError(
-                f"{backup}: cannot keep a copy of the profile "
-                f"({exc.strerror}); pass --out to write elsewhere"
-            ) from None
-    save_glove(with_colors(glove, cal.model), out)
+    in_place = same_file(out, a.glove)  # the profile updated, its old version kept as .bak
+    backup = a.glove.with_name(a.glove.name + ".bak")
+    refuse_overwriting_inputs(
+        [("--out", out), ("the backup", backup if in_place else None)],
+        [*a.inputs, a.calibration] + ([] if in_place else [a.glove]),
+    )
+    cal = calibrate_colors(_frames(list(a.inputs), a.frames), camera, glove, max_frames=a.frames)
+    if in_place:
+        with atomic_output(backup, what="copy of the profile") as tmp:
+            try:
+                shutil.copyfile(a.glove, tmp)
+            except OSError as exc:
+                raise InputError(
+                    f"{backup}: cannot keep a copy of the profile "
+                    f"({exc.strerror}); pass --out to write elsewhere"
+                ) from None
+    with atomic_output(out, what="glove profile") as tmp:
+        save_glove(with_colors(glove, cal.model), tmp)
     rep = _report(cal, out)
     if a.json:
         print(json.dumps(rep, indent=2))

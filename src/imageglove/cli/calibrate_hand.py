@@ -34,13 +34,17 @@ def run(a: argparse.Namespace) -> int:
     from imageglove.calibrate.hand import calibrate_hand, observe
     from imageglove.camera import default_camera, load_camera
     from imageglove.glove import load_glove, save_glove
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
     from imageglove.io.sources import iter_frames
 
+    # --out may be the --glove profile itself (it is read first, then replaced whole)
+    refuse_overwriting_inputs([("--out", a.out)], [a.recording, a.calibration])
     camera = load_camera(a.calibration) if a.calibration else default_camera()
     glove = load_glove(a.glove)
     obs = observe(iter_frames(a.recording, fps=a.fps), camera, glove, where=str(a.recording))
     result = calibrate_hand(obs, camera, glove)
-    save_glove(result.glove, a.out)
+    with atomic_output(a.out, what="glove profile") as tmp:
+        save_glove(result.glove, tmp)
     report = result.report()
     report["recording"] = str(a.recording)
     report["out"] = str(a.out)

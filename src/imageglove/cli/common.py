@@ -7,7 +7,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 EXIT_INPUT = 2
 
@@ -134,3 +134,34 @@ def port_number(text: str) -> int:
     if not 0 <= v <= 65535:
         raise argparse.ArgumentTypeError(f"a port is 0-65535 (0: any free port), got {v}")
     return v
+
+
+# --------------------------------------------------------------------------- files written
+
+
+def save_camera_checked(camera: Any, path: Path) -> None:
+    """Write a camera file and read it back: OpenCV's FileStorage reports no error when the
+    disk is full, so a file that does not read back is reported as not written.
+
+    Raises
+    ------
+    InputError
+        The file cannot be written, or what reached it does not read back.
+    """
+    from imageglove.camera import save_camera
+
+    save_camera(camera, path)
+    check_camera_file(path, camera)
+
+
+def check_camera_file(path: Path, camera: Any) -> None:
+    """Raise InputError unless ``path`` reads back as a camera of ``camera``'s size."""
+    from imageglove.camera import load_camera
+    from imageglove.errors import InputError
+
+    try:
+        back = load_camera(path)
+    except InputError:
+        back = None
+    if back is None or (back.width, back.height) != (camera.width, camera.height):
+        raise InputError(f"{path}: the camera file was not written whole: is the disk full?")

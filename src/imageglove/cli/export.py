@@ -54,8 +54,10 @@ def run_bvh(a: argparse.Namespace) -> int:
     from imageglove.errors import InputError
     from imageglove.glove import default_glove, load_glove
     from imageglove.io.bvh import held_palm_poses, tip_mismatch_mm, write_bvh
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
     from imageglove.io.posestream import read_pose_stream
 
+    refuse_overwriting_inputs([("--out", a.out)], [a.poses, a.glove])
     stream = read_pose_stream(a.poses)
     glove = load_glove(a.glove) if a.glove else default_glove()
     gap = tip_mismatch_mm(stream, glove)
@@ -66,7 +68,8 @@ def run_bvh(a: argparse.Namespace) -> int:
             f"{gap:.1f} mm from that skeleton's; pass the profile used for tracking with "
             "--glove"
         )
-    write_bvh(stream, glove, a.out, fps=a.fps)
+    with atomic_output(a.out, what="BVH file") as tmp:
+        write_bvh(stream, glove, tmp, fps=a.fps)
     _, held = held_palm_poses(stream)
     note = (
         f"; {held} frame{'s' if held != 1 else ''} without a palm pose hold the last pose"
@@ -78,10 +81,13 @@ def run_bvh(a: argparse.Namespace) -> int:
 
 
 def run_csv(a: argparse.Namespace) -> int:
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
     from imageglove.io.posestream import iter_records, read_pose_stream
     from imageglove.io.table import COLUMNS, write_csv
 
+    refuse_overwriting_inputs([("--out", a.out)], [a.poses])
     read_pose_stream(a.poses)  # validates, naming the file and line of any error
-    n = write_csv([rec for _, rec in iter_records(a.poses)], a.out)
+    with atomic_output(a.out, what="CSV table") as tmp:
+        n = write_csv([rec for _, rec in iter_records(a.poses)], tmp)
     print(f"wrote {a.out}: {n} rows, {len(COLUMNS)} columns")
     return 0

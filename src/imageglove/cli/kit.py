@@ -54,12 +54,19 @@ def register(sub: Any) -> None:
 def run(a: argparse.Namespace) -> int:
     from imageglove.calibrate.board import default_board, parse_board
     from imageglove.glove import default_glove, load_glove
-    from imageglove.kit import build_kit, write_kit
+    from imageglove.io.outputs import atomic_outputs, refuse_overwriting_inputs
+    from imageglove.kit import build_kit, png_paths, write_kit
 
     glove = load_glove(a.glove) if a.glove else default_glove()
     board = parse_board(a.board) if a.board else default_board()
     layout = build_kit(glove, board, paper=a.paper)
-    paths = write_kit(layout, a.out, dpi=a.dpi)
+    pdf = a.out.suffix.lower() != ".png"
+    targets = [a.out] if pdf else png_paths(a.out, len(layout.pages))
+    refuse_overwriting_inputs([("--out", t) for t in targets], [a.glove])
+    with atomic_outputs(targets, what="kit") as tmp:
+        # write_kit names PNG pages after the path it is given: the same names, here
+        write_kit(layout, tmp[0] if pdf else tmp[0].parent / a.out.name, dpi=a.dpi)
+    paths = targets
     for w in layout.warnings:
         print(f"imageglove: warning: {w}", file=sys.stderr)
     m = glove.marker

@@ -135,15 +135,23 @@ def _check(a: argparse.Namespace) -> None:
         raise InputError("--realtime plays INPUT as a camera; a live camera is real time already")
     if not live and not a.input.exists():
         raise InputError(f"{a.input}: no such video file or image folder")
+    from imageglove.io.outputs import refuse_overwriting_inputs
+
+    refuse_overwriting_inputs(
+        [("--out", a.out), ("--video", a.video)], [a.input, a.calibration, a.glove]
+    )
 
 
 @contextlib.contextmanager
-def open_frames(a: argparse.Namespace) -> Iterator[tuple[Any, str, Any]]:
-    """(frames, a one-line description, the grabber or None) for the parsed arguments."""
+def open_frames(
+    a: argparse.Namespace, damaged: list[int] | None = None
+) -> Iterator[tuple[Any, str, Any]]:
+    """(frames, a one-line description, the grabber or None) for the parsed arguments;
+    the numbers of a video's frames that cannot be decoded go to ``damaged``."""
     from imageglove.io.sources import iter_frames
 
     if a.camera is None and not a.realtime:
-        yield iter_frames(a.input, fps=a.fps or 30.0), str(a.input), None
+        yield iter_frames(a.input, fps=a.fps or 30.0, damaged=damaged), str(a.input), None
         return
     from imageglove.io.realtime import Camera, LatestFrameGrabber, ReplayCamera
 
@@ -173,10 +181,12 @@ def _sinks(
 ) -> list[Any]:
     """Open the streams (``files=False``) or the files (``files=True``) the arguments ask
     for; each is closed by ``stack``."""
+    from imageglove.streams.files import closer
+
     sinks: list[Any] = []
 
     def opened(sink: Any) -> Any:
-        stack.callback(sink.close)
+        stack.push(closer(sink))
         sinks.append(sink)
         return sink
 
@@ -233,9 +243,13 @@ def run(a: argparse.Namespace) -> int:
     # Streams first (servers take a moment to start, and a live camera's frames would go
     # stale meanwhile), then the source, then the files: a port in use or a missing camera
     # must not truncate an existing pose stream.
+    damaged: list[int] = []
     with contextlib.ExitStack() as streams:
         sinks = _sinks(a, camera, glove, streams, files=False)
-        with open_frames(a) as (frames, description, grabber), contextlib.ExitStack() as files:
+        with (
+            open_frames(a, damaged) as (frames, description, grabber),
+            contextlib.ExitStack() as files,
+        ):
             sinks += _sinks(a, camera, glove, files, files=True)
             if grabber is not None:
                 print(f"tracking {description}; Ctrl-C stops", file=sys.stderr)
@@ -263,6 +277,14 @@ def run(a: argparse.Namespace) -> int:
             line += " (a receiver absent or too slow: UDP never waits for it)"
         lines.append(line)
     print("\n".join(lines))
+    if damaged:
+        from imageglove.io.sources import damage_message
+
+        total = summary.frames + len(damaged) if summary.stopped == "end of input" else 0
+        raise InputError(
+            damage_message(a.input, damaged, total)
+            + f"; the {summary.frames} frames read are tracked and written"
+        )
     if ended and summary.stopped == "end of input" and a.camera is not None:
         # the camera went away: everything up to its last frame is written, but the run
         # did not end the way the user asked

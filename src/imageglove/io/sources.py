@@ -47,17 +47,55 @@ def read_image(path: Path) -> np.ndarray:
     return image
 
 
-def iter_frames(source: str | Path, *, fps: float = 30.0) -> Iterator[Frame]:
+#: Failed reads in a row after which the rest of a video counts as missing (a truncated
+#: file fails every read; a damaged stretch in the middle is shorter).
+MAX_FAILED_READS = 30
+
+
+def frame_ranges(frames: list[int]) -> str:
+    """``[3, 4, 5, 9]`` as ``"3-5, 9"``."""
+    runs: list[list[int]] = []
+    for k in frames:
+        if runs and k == runs[-1][1] + 1:
+            runs[-1][1] = k
+        else:
+            runs.append([k, k])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in runs)
+
+
+def damage_message(path: Path, damaged: list[int], total: int) -> str:
+    """One line: which of a video's frames could not be decoded."""
+    n = len(damaged)
+    of = f" of its {total}" if total else ""
+    return (
+        f"{path}: {n}{of} frame{'s' if n != 1 or total else ''} could not be decoded (frame"
+        f"{'s' if n != 1 else ''} {frame_ranges(damaged)}): the file is damaged; "
+        "re-record or re-encode it (e.g. ffmpeg -i IN -c:v libx264 OUT.mp4)"
+    )
+
+
+def iter_frames(
+    source: str | Path, *, fps: float = 30.0, damaged: list[int] | None = None
+) -> Iterator[Frame]:
     """Frames from a video file or an image folder.
 
     A folder's images are read in name order with timestamps ``index / fps``; a video's
-    timestamps come from its container (falling back to ``index / fps``).
+    timestamps come from its container (falling back to ``index / fps``), and each
+    frame's ``index`` is its number in the container, so a frame that cannot be decoded
+    leaves a gap.
+
+    Parameters
+    ----------
+    damaged : when given, the numbers of a video's frames that cannot be decoded (the
+        container lists them, the decoder fails) are appended to it and the frames are
+        skipped; when None, such frames raise InputError once the rest has been read.
 
     Raises
     ------
     InputError
         The path is missing, the video cannot be opened, or an image is corrupt (frames
-        before it have already been yielded).
+        before it have already been yielded); without ``damaged``, a video with frames
+        that cannot be decoded.
     """
     path = Path(source)
     if not path.exists():
@@ -71,19 +109,38 @@ def iter_frames(source: str | Path, *, fps: float = 30.0) -> Iterator[Frame]:
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
         raise InputError(f"{path}: cannot open this video (unknown format or corrupt file)")
+    lost: list[int] = []
     try:
         native = cap.get(cv2.CAP_PROP_FPS)
         rate = native if native and np.isfinite(native) and native > 0 else fps
-        i = 0
+        listed = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+        total = int(listed) if listed and np.isfinite(listed) and listed > 0 else 0
+        i = decoded = failed_in_a_row = 0
         while True:
             ok, image = cap.read()
             if not ok:
-                break
+                if i >= total:
+                    break
+                # the container lists this frame but it does not decode: skip it, and
+                # after many failures in a row count the rest as missing
+                failed_in_a_row += 1
+                if failed_in_a_row > MAX_FAILED_READS:
+                    lost += range(i, total)
+                    break
+                lost.append(i)
+                i += 1
+                continue
+            failed_in_a_row = 0
             msec = cap.get(cv2.CAP_PROP_POS_MSEC)
             ts = msec / 1e3 if msec and msec > 0 else i / rate
             yield Frame(i, ts, image)
             i += 1
-        if i == 0:
+            decoded += 1
+        if decoded == 0:
             raise InputError(f"{path}: the video holds no readable frame")
     finally:
         cap.release()
+    if lost:
+        if damaged is None:
+            raise InputError(damage_message(path, lost, total))
+        damaged += lost
