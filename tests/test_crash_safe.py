@@ -192,3 +192,93 @@ def test_track_interrupted_closes_the_stream(image_folder: Path, tmp_path: Path)
     assert proc.returncode in (0, 130), err.decode()
     assert out.read_bytes().endswith(b"\n")  # closed after a whole frame
     assert 10 <= _check_valid_stream(out) < FRAMES
+
+
+# --------------------------------------------------------------------------- track, killed
+# at a known frame: every frame handed to the file before the kill is in it
+
+
+#: Runs track with its frame source held after ``n`` frames: when frame ``n`` is asked
+#: for, the first ``n`` have been tracked and sent to every sink; the script then marks
+#: the moment and waits to be killed.
+_HELD_SOURCE = """
+import sys, time
+import imageglove.io.sources as sources
+from imageglove.cli import main
+
+n, mark = int(sys.argv[1]), sys.argv[2]
+read = sources.iter_frames
+
+def held(*args, **kwargs):
+    for frame in read(*args, **kwargs):
+        if frame.index == n:
+            open(mark, "w").close()
+            time.sleep(600)
+        yield frame
+
+sources.iter_frames = held
+sys.exit(main(sys.argv[3:]))
+"""
+
+
+@pytest.fixture(scope="module")
+def short_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """40 frames: 8 rendered, repeated by hard links."""
+    root = tmp_path_factory.mktemp("held")
+    assert main(["render", "open", "--out", str(root / "r"), "--frames", "8", "--no-video"]) == 0
+    src = sorted((root / "r" / "frames").glob("*.png"))
+    folder = root / "frames"
+    folder.mkdir()
+    for k in range(40):
+        try:
+            os.link(src[k % len(src)], folder / f"{k:06d}.png")
+        except OSError:
+            shutil.copyfile(src[k % len(src)], folder / f"{k:06d}.png")
+    return folder
+
+
+@pytest.mark.parametrize("n", [1, 3, 25])
+def test_track_killed_at_frame_n_has_n_lines(short_folder: Path, tmp_path: Path, n: int) -> None:
+    """A kill -9 after frame ``n`` was sent finds ``n`` lines (at most one lost): every
+    frame is flushed as it is written, not when a buffer fills (one line is about 1.4 kB,
+    a buffer 8 kB), and not at close."""
+    out, mark = tmp_path / "poses.jsonl", tmp_path / "reached"
+    out.write_text("an older stream\n")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HELD_SOURCE, str(n), str(mark)]
+        + ["track", str(short_folder), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not mark.exists():
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            assert time.monotonic() < deadline, "the held source was never reached"
+            time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    lines = _check_valid_stream(out)
+    assert n - 1 <= lines <= n, (lines, n)
+
+
+def test_a_source_that_fails_before_its_first_frame_keeps_the_old_stream(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The stream's file is opened at the first frame: an unreadable source, an empty
+    folder, leave an existing stream byte for byte."""
+    out = tmp_path / "poses.jsonl"
+    out.write_bytes(b"an older stream\n")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "text.mp4").write_text("not a video")
+    for source in ("empty", "text.mp4"):
+        assert main(["track", str(tmp_path / source), "--out", str(out)]) == 2
+        assert out.read_bytes() == b"an older stream\n"
+    assert capsys.readouterr().err.count("\n") == 2

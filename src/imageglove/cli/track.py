@@ -262,6 +262,14 @@ def run(a: argparse.Namespace) -> int:
                 draw_overlay=bool(a.video) or a.view is not None,
                 max_frames=a.frames,
             )
+            if damaged:
+                # a failed run: the annotated video is discarded, the pose stream keeps
+                # the frames that were read (it is streamed)
+                from imageglove.io.sources import damage_message
+
+                total = summary.frames + len(damaged) if summary.stopped == "end of input" else 0
+                kept = f"; --out holds the {summary.frames} frames read" if a.out else ""
+                raise InputError(damage_message(a.input, damaged, total) + kept)
             source = None if grabber is None else grabber.stats()
             ended = None if grabber is None else grabber.ended_reason
     lines = [
@@ -277,14 +285,6 @@ def run(a: argparse.Namespace) -> int:
             line += " (a receiver absent or too slow: UDP never waits for it)"
         lines.append(line)
     print("\n".join(lines))
-    if damaged:
-        from imageglove.io.sources import damage_message
-
-        total = summary.frames + len(damaged) if summary.stopped == "end of input" else 0
-        raise InputError(
-            damage_message(a.input, damaged, total)
-            + f"; the {summary.frames} frames read are tracked and written"
-        )
     if ended and summary.stopped == "end of input" and a.camera is not None:
         # the camera went away: everything up to its last frame is written, but the run
         # did not end the way the user asked
