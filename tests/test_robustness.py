@@ -1348,6 +1348,120 @@ add(
     Case(D, "--json, stdout a closed pipe", ("doctor", "{video}", "--json"), 141, how="pipe"),
 )
 
+# a camera that cannot be opened or is unplugged mid-run (a stand-in for cv2.VideoCapture)
+add(
+    Case(
+        T,
+        "--camera that cannot be opened",
+        ("track", "--camera", "0", "--out", "{o}/p.jsonl"),
+        2,
+        how="camera:-1",
+        existing=("p.jsonl",),
+    ),
+    Case(
+        T,
+        "--camera unplugged after 5 frames",
+        ("track", "--camera", "0", "--out", "{o}/p.jsonl"),
+        1,
+        how="camera:5",
+        existing=("p.jsonl",),
+        streams=True,
+        check=None,
+    ),
+    Case(
+        T,
+        "--camera that never sends a frame",
+        ("track", "--camera", "0", "--out", "{o}/p.jsonl"),
+        2,
+        how="camera:0",
+        existing=("p.jsonl",),
+    ),
+    Case(
+        CC,
+        "--camera that cannot be opened",
+        ("calibrate", "camera", "--camera", "0", "--out", "{o}/c.yaml"),
+        2,
+        how="camera:-1",
+        existing=("c.yaml",),
+    ),
+    Case(
+        CC,
+        "--camera unplugged after 3 frames",
+        ("calibrate", "camera", "--camera", "0", "--out", "{o}/c.yaml"),
+        2,
+        how="camera:3",
+        existing=("c.yaml",),
+    ),
+    Case(D, "--camera that cannot be opened", ("doctor", "--camera", "0"), 1, how="camera:-1"),
+)
+# Ctrl-C in the middle of the other commands, and stderr a closed pipe
+add(
+    Case(
+        "export-csv",
+        "Ctrl-C while writing",
+        ("export-csv", "{poses}", "--out", "{o}/x.csv"),
+        130,
+        how="ctrl-c:imageglove.io.table:write_csv",
+        existing=("x.csv",),
+    ),
+    Case(
+        S,
+        "Ctrl-C while scoring",
+        ("score", "{poses}", "{truth}"),
+        130,
+        how="ctrl-c:imageglove.evaluation:score",
+    ),
+    Case(
+        CC,
+        "Ctrl-C while calibrating",
+        ("calibrate", "camera", "{board}", "--out", "{o}/c.yaml"),
+        130,
+        how="ctrl-c:imageglove.cli.calibrate_camera:calibrate_images",
+        existing=("c.yaml",),
+    ),
+    Case(
+        CO,
+        "Ctrl-C while learning",
+        ("calibrate", "colors", "{video}", "--glove", "{glove}", "--out", "{o}/g.toml"),
+        130,
+        how="ctrl-c:imageglove.calibrate.colors:calibrate_colors",
+        existing=("g.toml",),
+    ),
+    Case(
+        K,
+        "Ctrl-C while drawing",
+        ("kit", "--out", "{o}/k.pdf"),
+        130,
+        how="ctrl-c:imageglove.kit:write_kit",
+        existing=("k.pdf",),
+    ),
+    Case(
+        R,
+        "stderr a closed pipe (progress lines)",
+        ("render", "open", "--frames", "2", "--out", "{o}/r"),
+        141,
+        how="pipe-err",
+        existing=("r/truth.jsonl",),
+    ),
+    Case(
+        T,
+        "stderr a closed pipe, an error to report",
+        ("track", "{missing}", "--out", "{o}/p.jsonl"),
+        2,
+        how="pipe-err",
+        existing=("p.jsonl",),
+    ),
+    Case(
+        "demo",
+        "two frames per experiment",
+        ("demo", "--frames", "2", "--out", "{o}/d"),
+        0,
+        check=_exists("d/poses.jsonl", "d/annotated.mp4"),
+    ),
+)
+
+add(Case(D, "a video damaged in the frames it looks at", ("doctor", "{damaged_mp4}"), 2))
+
 # view, bench, bench-latency, the program itself
 add(
     Case("view", "poses missing", ("view", "{missing}"), 2),
@@ -1455,6 +1569,16 @@ def _subprocess(case: Case, argv: list[str], o: Path) -> tuple[int, str, str]:
         finally:
             os.close(w)
         return p.returncode, "", p.stderr.decode()
+    if case.how == "pipe-err":
+        r, w = os.pipe()
+        os.close(r)
+        try:
+            p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=w, env=_env(), timeout=300)
+        finally:
+            os.close(w)
+        # nothing can be read from a closed stderr: what matters is the exit code, the
+        # files, and that no traceback reached stdout
+        return p.returncode, p.stdout.decode(), "imageglove: (stderr closed)"
     if case.how.startswith("fsize-sub:"):
         limit = int(case.how.split(":")[1])
 
@@ -1511,9 +1635,63 @@ def _alive(pid: int) -> bool:
         return False
 
 
+class _Camera:
+    """Called like ``cv2.VideoCapture``: the clip's frames at 60 fps; ``frames`` < 0 never
+    opens, otherwise it unplugs after ``frames`` frames."""
+
+    def __init__(self, images: list[np.ndarray], frames: int) -> None:
+        self.images, self.frames, self.given = images, frames, 0
+
+    def __call__(self, *_: object) -> _Camera:
+        return self
+
+    def isOpened(self) -> bool:  # noqa: N802 - OpenCV's name
+        return self.frames >= 0 and self.given <= self.frames
+
+    def set(self, *_: object) -> bool:
+        return True
+
+    def get(self, prop: int) -> float:
+        return {cv2.CAP_PROP_FRAME_WIDTH: 640.0, cv2.CAP_PROP_FRAME_HEIGHT: 480.0}.get(
+            prop, 60.0 if prop == cv2.CAP_PROP_FPS else 0.0
+        )
+
+    def read(self) -> tuple[bool, np.ndarray | None]:
+        if self.frames < 0 or self.given >= self.frames:
+            self.given = self.frames + 1
+            return False, None
+        time.sleep(1 / 60)
+        self.given += 1
+        return True, self.images[(self.given - 1) % len(self.images)].copy()
+
+    def grab(self) -> bool:
+        return self.read()[0]
+
+    def release(self) -> None:
+        pass
+
+    def getBackendName(self) -> str:  # noqa: N802 - OpenCV's name
+        return "FAKE"
+
+
 def _inprocess(
-    case: Case, argv: list[str], capsys: pytest.CaptureFixture[str], mp: pytest.MonkeyPatch
+    case: Case,
+    argv: list[str],
+    capsys: pytest.CaptureFixture[str],
+    mp: pytest.MonkeyPatch,
+    kit: dict[str, Path],
 ) -> tuple[int, str, str]:
+    if case.how.startswith("camera:"):
+        import functools
+
+        from imageglove.io import webcam
+
+        images = [cv2.imread(str(f)) for f in sorted(kit["frames"].glob("*.png"))]
+        fake = _Camera(images, int(case.how.split(":")[1]))
+        mp.setattr(cv2, "VideoCapture", fake)
+        mp.setattr(
+            webcam, "open_webcam", functools.partial(webcam.open_webcam, capture_factory=fake)
+        )
     if case.how.startswith("ctrl-c:"):
         _, module, attr = case.how.split(":")
 
@@ -1568,8 +1746,8 @@ def test_row(
     existing = {n: (o / n).read_bytes() for n in case.existing}
     argv = [_fill(a, kit, o) for a in case.args]
     try:
-        if case.how == "inproc" or case.how.startswith(("fsize:", "ctrl-c:")):
-            code, out, err = _inprocess(case, argv, capsys, monkeypatch)
+        if case.how == "inproc" or case.how.startswith(("fsize:", "ctrl-c:", "camera:")):
+            code, out, err = _inprocess(case, argv, capsys, monkeypatch, kit)
         else:
             code, out, err = _subprocess(case, argv, o)
     finally:
@@ -1618,11 +1796,62 @@ def test_row(
         raise
 
 
+# --------------------------------------------------------------------------- the helpers
+
+
+def test_atomic_output_keeps_the_old_file_on_failure_and_its_mode(tmp_path: Path) -> None:
+    from imageglove.errors import InputError
+    from imageglove.io.outputs import atomic_output
+
+    target = tmp_path / "x.txt"
+    target.write_text("old")
+    target.chmod(0o640)
+    with pytest.raises(RuntimeError), atomic_output(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("the writer failed")
+    assert target.read_text() == "old"
+    with pytest.raises(InputError, match=r"x\.txt: broken"), atomic_output(target) as tmp:
+        raise InputError(f"{tmp}: broken")  # the message names the user's file
+    with atomic_output(target) as tmp:
+        tmp.write_text("new")
+    assert target.read_text() == "new" and (target.stat().st_mode & 0o777) == 0o640
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.txt"]
+
+
+def test_atomic_output_through_a_symlink_replaces_the_file_it_names(tmp_path: Path) -> None:
+    from imageglove.io.outputs import atomic_output
+
+    real = tmp_path / "real.txt"
+    real.write_text("old")
+    link = tmp_path / "link.txt"
+    link.symlink_to(real)
+    with atomic_output(link) as tmp:
+        tmp.write_text("new")
+    assert link.is_symlink() and real.read_text() == "new"
+
+
+def test_refuse_overwriting_inputs_sees_through_links(tmp_path: Path) -> None:
+    from imageglove.errors import InputError
+    from imageglove.io.outputs import refuse_overwriting_inputs
+
+    src = tmp_path / "in.mp4"
+    src.write_bytes(b"video")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sym").symlink_to(src)
+    os.link(src, tmp_path / "hard")
+    for out in ("in.mp4", "sym", "hard", "sub/../in.mp4"):
+        with pytest.raises(InputError, match="would destroy the input"):
+            refuse_overwriting_inputs([("--out", tmp_path / out)], [src])
+    refuse_overwriting_inputs([("--out", tmp_path / "new.jsonl")], [src, None])
+    with pytest.raises(InputError, match="name the same file"):
+        refuse_overwriting_inputs([("--out", tmp_path / "a"), ("--video", tmp_path / "a")], [])
+
+
 # --------------------------------------------------------------------------- the document
 
 
 def _expected(case: Case) -> str:
-    return {0: "0 ok", 1: "1", 2: "2 error", 130: "130 interrupted", 141: "141 closed pipe"}[
+    return {0: "0 ok", 1: "1 failed", 2: "2 error", 130: "130 interrupted", 141: "141 closed pipe"}[
         case.exit
     ]
 
@@ -1635,9 +1864,15 @@ def _how(case: Case) -> str:
             + " B"
             + (", own process" if case.how.startswith("fsize-sub") else "")
         )
-    return {"inproc": "", "pipe": "stdout closed", "sigint": "SIGINT to the group"}.get(
-        case.how, "Ctrl-C (KeyboardInterrupt)" if case.how.startswith("ctrl-c") else case.how
-    )
+    if case.how.startswith("camera:"):
+        n = int(case.how.split(":")[1])
+        return "no camera" if n < 0 else f"a camera that unplugs after {n} frames"
+    return {
+        "inproc": "",
+        "pipe": "stdout closed",
+        "pipe-err": "stderr closed",
+        "sigint": "SIGINT to the group",
+    }.get(case.how, "Ctrl-C (KeyboardInterrupt)" if case.how.startswith("ctrl-c") else case.how)
 
 
 def _static_row(i: str, c: Case) -> str:

@@ -480,6 +480,14 @@ def _run(argv: Sequence[str] | None) -> int:
     return COMMANDS[args.command](args)
 
 
+def _say(line: str) -> None:
+    """One line on stderr; when stderr is a closed pipe, the exit code says it alone."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except BrokenPipeError:
+        _quiet_closed_pipe()
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; its exit code: 0 success, 1 a check failed or a camera went away,
     2 bad input (one line on stderr), 130 Ctrl-C, 141 the output pipe was closed."""
@@ -492,13 +500,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stdout.flush()
             raise
         except InputError as exc:
-            print(f"imageglove: error: {exc}", file=sys.stderr)
+            _say(f"imageglove: error: {exc}")
             return EXIT_INPUT
         except KeyboardInterrupt:
-            print(
-                "imageglove: interrupted; files written so far are complete up to the last frame",
-                file=sys.stderr,
-            )
+            _say("imageglove: interrupted; files written so far are complete up to the last frame")
             return EXIT_INTERRUPTED
         except BrokenPipeError:
             raise
@@ -506,7 +511,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             # what the commands do not foresee (a file vanished, a device error): one
             # line all the same
             where = f"{exc.filename}: " if exc.filename else ""
-            print(f"imageglove: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            _say(f"imageglove: error: {where}{exc.strerror or exc}")
             return EXIT_INPUT
     except BrokenPipeError:
         _quiet_closed_pipe()

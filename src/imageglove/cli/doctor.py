@@ -72,11 +72,21 @@ def register(sub: Any) -> None:
 def _read_input(path: Path, frames: int, fps: float) -> tuple[list[Any], bool]:
     """The first ``frames`` frames of an image, folder or video, and whether their
     timestamps were measured (a video's) rather than nominal."""
-    from imageglove.io.sources import IMAGE_SUFFIXES, Frame, iter_frames, read_image
+    from imageglove.io.sources import (
+        IMAGE_SUFFIXES,
+        Frame,
+        damage_message,
+        iter_frames,
+        read_image,
+    )
 
     if path.is_file() and path.suffix.lower() in IMAGE_SUFFIXES:
         return [Frame(0, 0.0, read_image(path))], False
-    return list(itertools.islice(iter_frames(path, fps=fps), frames)), not path.is_dir()
+    damaged: list[int] = []
+    out = list(itertools.islice(iter_frames(path, fps=fps, damaged=damaged), frames))
+    if damaged:  # frames in the stretch looked at that do not decode
+        raise InputError(damage_message(path, damaged, 0))
+    return out, not path.is_dir()
 
 
 def grab_live(index: int | str, frames: int) -> tuple[list[Any], str | None]:

@@ -92,6 +92,16 @@ def refuse_overwriting_inputs(
                 )
 
 
+def check_folder(target: Path, what: str) -> None:
+    """Raise InputError when ``target``'s folder does not exist or cannot be written
+    (checked before any frame is read; the write itself may still fail later)."""
+    parent = Path(os.path.realpath(target)).parent
+    if not parent.is_dir():
+        raise InputError(f"{target}: cannot write the {what}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{target}: cannot write the {what}: the folder {parent} is read-only")
+
+
 def _describe(exc: OSError) -> str:
     if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
         return f"{exc.strerror}: the disk is full or the file too large"
@@ -144,6 +154,8 @@ def atomic_outputs(targets: Sequence[Path], *, what: str = "file") -> Iterator[l
             if not tmp.is_file():
                 raise InputError(f"{shown}: the {what} was not written")
             try:
+                if t.is_file():
+                    shutil.copymode(t, tmp)  # a replaced file keeps its permissions
                 os.replace(tmp, t)
             except OSError as exc:
                 raise InputError(

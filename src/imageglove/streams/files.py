@@ -27,7 +27,10 @@ class PoseFileSink:
     opened at the first frame."""
 
     def __init__(self, path: str | Path) -> None:
+        from imageglove.io.outputs import check_folder
+
         self.path = Path(path)
+        check_folder(self.path, "pose stream")  # now, not at the first frame
         self._writer: PoseStreamWriter | None = None
         self.stats = SinkStats(f"file {self.path}")
 
