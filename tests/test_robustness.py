@@ -410,6 +410,16 @@ add(
     Case(T, "--view port not a number", ("track", "{video}", "--view", "eighty"), 2),
     Case(T, "unknown option", ("track", "{video}", "--out", "{o}/p.jsonl", "--colour", "red"), 2),
 )
+add(
+    Case(
+        T,
+        "a damaged video played as a camera",
+        ("track", "{damaged_mp4}", "--realtime", "--out", "{o}/p.jsonl", "--video", "{o}/a.mp4"),
+        2,
+        existing=("p.jsonl", "a.mp4"),
+        streams=True,
+    ),
+)
 # track: outputs over inputs
 add(
     Case(
@@ -1896,7 +1906,9 @@ damaged, truncated, empty and wrong versions of each) and passes only when:
 - an output that existed before a failed run is byte for byte as it was, except a pose
   stream (`--out poses.jsonl`) that a failure in the middle of a run leaves as the valid
   stream of the frames read (it is streamed live: kill -9 leaves every frame but at most
-  the last); no half-written file (`.imageglove-partial-*`) is left behind.
+  the last); no half-written file (`.imageglove-partial-*`) is left behind. (Only a
+  process killed outright, kill -9 or a power cut, can leave such a hidden folder beside
+  its output: delete it.)
 
 Full disks are a file-size limit (`RLIMIT_FSIZE`) in the test's process or in one of the
 command's own; Ctrl-C is a KeyboardInterrupt raised where the row says, or SIGINT sent to a

@@ -272,6 +272,10 @@ def run(a: argparse.Namespace) -> int:
                 raise InputError(damage_message(a.input, damaged, total) + kept)
             source = None if grabber is None else grabber.stats()
             ended = None if grabber is None else grabber.ended_reason
+            if a.realtime and ended and " failed after " in ended:
+                # the recording could not be read to its end (a damaged video): the
+                # grabber says so instead of raising; a failed run all the same
+                raise InputError(ended)
     lines = [
         f"tracked {summary.frames} frames from {description} "
         f"({summary.processing_ms_median:.1f} ms each, median)"
