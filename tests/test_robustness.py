@@ -1794,6 +1794,7 @@ def test_row(
                 assert (o / n).read_bytes() == data, f"{n} changed by a failed run"
         if case.streams and (o / "p.jsonl").exists() and (o / "p.jsonl").read_bytes() != SENTINEL:
             read_pose_stream(o / "p.jsonl")  # what was streamed is a valid stream
+        assert PARTIAL_PREFIX not in out + err, "a message names a temporary file"
         partial = [str(p) for p in o.rglob(PARTIAL_PREFIX + "*")]
         partial += [str(p) for p in kit["root"].rglob(PARTIAL_PREFIX + "*")]
         assert not partial, f"left behind: {partial}"

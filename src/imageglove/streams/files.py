@@ -17,6 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from imageglove.errors import InputError
 from imageglove.io.posestream import PoseStreamWriter
 from imageglove.io.video import VideoSink
 from imageglove.streams import LiveOutput, SinkStats
@@ -74,13 +75,21 @@ class VideoFileSink:
         if image is None:
             self.stats.dropped_one()
             return
-        if self._sink is None:
-            if self._tmp is None:
-                raise RuntimeError("send after close")
-            h, w = image.shape[:2]
-            self._sink = VideoSink(self._tmp, fps=self.fps, size=(w, h))
-        self._sink.write(image)
+        try:
+            if self._sink is None:
+                if self._tmp is None:
+                    raise RuntimeError("send after close")
+                h, w = image.shape[:2]
+                self._sink = VideoSink(self._tmp, fps=self.fps, size=(w, h))
+            self._sink.write(image)
+        except InputError as exc:
+            raise self._named(exc) from None
         self.stats.sent_one(out.arrival_s)
+
+    def _named(self, exc: InputError) -> InputError:
+        """The error with the user's file name in place of the temporary one."""
+        tmp = str(self._tmp) if self._tmp is not None else None
+        return InputError(str(exc).replace(tmp, str(self.path)) if tmp else str(exc))
 
     def close(self) -> None:
         """Finish and check the video, then put it in place (no frame: no file)."""
@@ -91,6 +100,10 @@ class VideoFileSink:
             return
         try:
             self._sink.close()
+        except InputError as exc:
+            named = self._named(exc)
+            self.abort()
+            raise named from None
         except BaseException:
             self.abort()
             raise
