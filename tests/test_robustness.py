@@ -33,7 +33,7 @@ import pytest
 
 from imageglove.cli import main
 from imageglove.io.outputs import PARTIAL_PREFIX
-from imageglove.io.posestream import read_pose_stream
+from imageglove.io.posestream import read_poses
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "robustness.md"
 WRITE_ENV = "IMAGEGLOVE_WRITE_ROBUSTNESS"
@@ -217,7 +217,7 @@ class Case:
 
 def _poses_ok(n: int) -> Callable[[Path, str, str], None]:
     def check(o: Path, out: str, err: str) -> None:
-        assert len(read_pose_stream(o / "p.jsonl")) == n
+        assert len(list(read_poses(o / "p.jsonl"))) == n
 
     return check
 
@@ -1793,7 +1793,7 @@ def test_row(
                     continue
                 assert (o / n).read_bytes() == data, f"{n} changed by a failed run"
         if case.streams and (o / "p.jsonl").exists() and (o / "p.jsonl").read_bytes() != SENTINEL:
-            read_pose_stream(o / "p.jsonl")  # what was streamed is a valid stream
+            list(read_poses(o / "p.jsonl"))  # what was streamed is a valid stream
         assert PARTIAL_PREFIX not in out + err, "a message names a temporary file"
         partial = [str(p) for p in o.rglob(PARTIAL_PREFIX + "*")]
         partial += [str(p) for p in kit["root"].rglob(PARTIAL_PREFIX + "*")]

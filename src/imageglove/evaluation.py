@@ -7,11 +7,13 @@ demo print, so a recording scored by hand and the bench agree by construction.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from imageglove.errors import InputError
+from imageglove.geometry import rotation_angle_rad
 from imageglove.hand import DIGITS
 from imageglove.io.posestream import PoseStream
 
@@ -27,7 +29,7 @@ MARKER_PARTLY = 0.5
 PALM_OK_MM = 5.0
 PALM_OK_DEG = 3.0
 #: A tip is still when its true position moves less than this from one frame to the next
-#: (mm; the pose stream stores positions to 0.001 mm), and a still stretch counts for
+#: (mm; version-1 pose streams stored positions to 0.001 mm), and a still stretch counts for
 #: jitter when the tip is tracked in at least ``MIN_RUN_FRAMES`` of its frames.
 STILL_MM = 1e-3
 MIN_RUN_FRAMES = 10
@@ -55,26 +57,8 @@ def _stats(values: np.ndarray, prefix: str) -> dict[str, float]:
 
 
 def rotation_error_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
-    """Angle of ``R_aᵀ R_b`` in degrees, for stacks (N, 3, 3).
-
-    ``atan2(|axis·sin|, cos)`` rather than ``arccos`` of the trace: arccos loses all
-    precision near zero, and rounding in a file can push the trace past 3.
-    """
-    M = np.einsum("nji,njk->nik", R_a, R_b)
-    c = (np.trace(M, axis1=1, axis2=2) - 1.0) / 2.0
-    v = np.stack(
-        [M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], axis=1
-    )
-    return np.degrees(np.arctan2(np.linalg.norm(v, axis=1) / 2.0, c))
-
-
-def _truth_field(truth: PoseStream, key: str, shape: tuple[int, ...], fill: float) -> np.ndarray:
-    out = np.full((len(truth), *shape), fill)
-    for i, t in enumerate(truth.truth):
-        if key in t:
-            v = t[key]
-            out[i] = [v[n] for n in DIGITS] if isinstance(v, dict) else v
-    return out
+    """Angle of ``R_aᵀ R_b`` in degrees, for stacks (N, 3, 3) (``geometry.rotation_angle_rad``)."""
+    return np.degrees(rotation_angle_rad(R_a, R_b))
 
 
 def segments(frames: np.ndarray, timestamps_s: np.ndarray) -> list[slice]:
@@ -192,7 +176,7 @@ def _runs(mask: np.ndarray) -> list[slice]:
     ]
 
 
-def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
+def score(estimate: PoseStream, truth: PoseStream) -> dict[str, float]:
     """Error summary of ``estimate`` against ``truth`` over the frames both hold.
 
     Returns a flat dict: fingertip errors (mm) of the four fingers with visible caps, the
@@ -210,13 +194,13 @@ def score(estimate: PoseStream, truth: PoseStream) -> dict[str, Any]:
             "the estimate and the truth share no frame numbers; score a pose "
             "stream against the truth of the same recording"
         )
-    cap_vis = _truth_field(truth, "cap_visible_fraction", (5,), 1.0)[it]
-    marker_vis = _truth_field(truth, "marker_visible_fraction", (), 1.0)[it]
+    cap_vis = truth.cap_visible_fraction[it]
+    marker_vis = truth.marker_visible_fraction[it]
     palm_ok = estimate.palm_status[ie] != "lost"
     measured = estimate.palm_status[ie] == "measured"
     st = estimate.digit_status[ie]
     tracked = st == "seen"
-    out: dict[str, Any] = {"frames": int(common.size)}
+    out: dict[str, float] = {"frames": int(common.size)}
 
     # fingertips (camera frame, mm)
     tip_err = np.linalg.norm(estimate.tips_camera[ie] - truth.tips_camera[it], axis=2)
@@ -325,7 +309,7 @@ TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
 )
 
 
-def format_table(columns: dict[str, dict[str, Any]]) -> str:
+def format_table(columns: Mapping[str, Mapping[str, Any]]) -> str:
     """A text table: one row per metric, one column per named summary."""
     names = list(columns)
     width = max(len(r[1]) + len(r[2]) for r in TABLE_ROWS) + 4
@@ -359,7 +343,7 @@ CONDITION_COLUMNS: tuple[tuple[str, str, int], ...] = (
 )
 
 
-def format_conditions_table(conditions: dict[str, dict[str, dict[str, Any]]]) -> str:
+def format_conditions_table(conditions: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> str:
     """A text table: one row per (condition, method), one column per key metric.
 
     ``conditions`` maps a condition's name to ``{method: metrics}``. Tip errors are mm,

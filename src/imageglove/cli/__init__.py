@@ -252,11 +252,6 @@ def _check_same_recording(a: argparse.Namespace, est: Any, truth: Any) -> None:
     """Refuse (InputError) poses and a truth that are not of one recording."""
     import numpy as np
 
-    if not any(truth.truth):
-        raise InputError(
-            f"{a.truth}: not a ground truth (no frame has a 'truth' member); give the "
-            "truth.jsonl that 'imageglove render' wrote, after the poses"
-        )
     common, ie, it = np.intersect1d(est.frames, truth.frames, return_indices=True)
     if common.size == 0:
         raise InputError(
@@ -277,9 +272,10 @@ def cmd_score(a: argparse.Namespace) -> int:
     import math
 
     from imageglove.evaluation import format_table, json_ready, score
-    from imageglove.io.posestream import read_pose_stream
+    from imageglove.io.posestream import PoseStream, read_poses, read_truth
 
-    est, truth = read_pose_stream(a.poses), read_pose_stream(a.truth)
+    est = PoseStream.from_poses(read_poses(a.poses))
+    truth = PoseStream.from_truth(read_truth(a.truth))  # refuses a stream without truth
     _check_same_recording(a, est, truth)
     summary = score(est, truth)
     mm = summary.get("palm_translation_error_mm_median", math.nan)
@@ -385,19 +381,20 @@ def _demo(a: argparse.Namespace, camera: Any, glove: Any, tmp: dict[str, Path]) 
     from imageglove.bench import EXPERIMENTS, render_sequence, track_sequence
     from imageglove.evaluation import format_table, score
     from imageglove.glove import save_glove
-    from imageglove.io.posestream import PoseStreamWriter, stream_from_records
+    from imageglove.io.posestream import PoseStream, PoseStreamWriter
     from imageglove.io.video import VideoSink
     from imageglove.overlay import annotate
     from imageglove.pipeline import Method
+    from imageglove.pose import HandPose, TruthFrame
 
     save_camera_checked(camera, tmp["camera.yaml"])
     save_glove(glove, tmp["glove.toml"])
     method = Method(a.method)
     cv2.setNumThreads(1)
     total = a.frames * len(EXPERIMENTS)
-    columns: dict[str, dict[str, Any]] = {}
-    est_all: list[dict[str, Any]] = []
-    truth_all: list[dict[str, Any]] = []
+    columns: dict[str, dict[str, float]] = {}
+    est_all: list[HandPose] = []
+    truth_all: list[TruthFrame] = []
     print(
         f"imageglove demo: {len(EXPERIMENTS)} synthetic experiments x {a.frames} frames, "
         f"method '{method.value}', camera {camera.width}x{camera.height} (no camera needed)"
@@ -421,21 +418,21 @@ def _demo(a: argparse.Namespace, camera: Any, glove: Any, tmp: dict[str, Path]) 
                 on_frame=render_prog,
             )
 
-            def on_pose(pose, img, _name=name) -> None:
+            def on_pose(pose: HandPose, img: Any, _name: str = name) -> None:
                 video.write(annotate(img, pose, camera, glove, label=_name))
                 track_prog()
 
             est = track_sequence(seq, camera, glove, method, first_index=first, on_pose=on_pose)
-            for rec in est:
-                poses.write(rec)
-            for rec in seq.truth:
-                truth_w.write(rec)
-            columns[name] = score(stream_from_records(est), stream_from_records(list(seq.truth)))
+            for pose in est:
+                poses.write(pose)
+            for frame in seq.truth:
+                truth_w.write(frame)
+            columns[name] = score(PoseStream.from_poses(est), PoseStream.from_truth(seq.truth))
             est_all += est
             truth_all += seq.truth
             first += a.frames
     columns = {
-        "all": score(stream_from_records(est_all), stream_from_records(truth_all)),
+        "all": score(PoseStream.from_poses(est_all), PoseStream.from_truth(truth_all)),
         **columns,
     }
     print()

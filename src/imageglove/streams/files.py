@@ -38,7 +38,7 @@ class PoseFileSink:
     def send(self, out: LiveOutput) -> None:
         if self._writer is None:
             self._writer = PoseStreamWriter(self.path)
-        self._writer.write(out.record)
+        self._writer.write(out.pose)
         self.stats.sent_one(out.arrival_s)
 
     def close(self) -> None:
