@@ -116,7 +116,7 @@ def kit(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     put("garbage.jsonl", b"\x00\xff\x10 not json at all\n")
     put("torn_mid.jsonl", lines[0] + lines[1][:60] + b"\n" + b"".join(lines[2:]))
     put("torn_end.jsonl", b"".join(lines[:-1]) + lines[-1][:80])
-    put("v99.jsonl", lines[0].replace(b'"version":1', b'"version":99'))
+    put("v99.jsonl", re.sub(rb'"version":\d+', b'"version":99', lines[0], count=1))
     put("list.jsonl", b"[1, 2, 3]\n")
     put("badstatus.jsonl", lines[0].replace(b'"status":"seen"', b'"status":"happy"', 1))
     put("short.jsonl", b"".join(lines[:3]))
@@ -641,7 +641,7 @@ add(
         "full disk under the pose stream",
         ("track", "{video}", "--out", "{o}/p.jsonl"),
         2,
-        how="fsize:4000",
+        how="fsize:12000",
         existing=("p.jsonl",),
         streams=True,
     ),

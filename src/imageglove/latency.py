@@ -258,7 +258,18 @@ def run_latency_bench(
     child = ctx.Process(
         target=_receivers_main, args=(child_conn,), daemon=True, name="imageglove-latency-receivers"
     )
-    child.start()
+    # Ctrl-C goes to the whole process group: the child ignores it from its first
+    # instruction (a disposition it inherits; Python then installs no handler of its own)
+    # and this process ends it
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT)
+    if main_thread:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        child.start()
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous or signal.default_int_handler)
     with (
         tempfile.TemporaryDirectory(prefix="imageglove-latency-") as tmp,
         contextlib.ExitStack() as stack,
