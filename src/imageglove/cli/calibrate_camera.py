@@ -24,6 +24,7 @@ from imageglove.calibrate.camera import (
     iter_image_files,
     write_camera_file,
 )
+from imageglove.camera import CAMERA_FILE_FORMATS
 from imageglove.cli.common import (
     camera_device,
     check_camera_file,
@@ -67,6 +68,12 @@ def register(sub: Any) -> None:
         f"{default_board().spec()})",
     )
     p.add_argument("--out", type=Path, required=True, help="camera file to write (YAML)")
+    p.add_argument(
+        "--format",
+        choices=CAMERA_FILE_FORMATS,
+        default="opencv",
+        help="camera file layout: OpenCV FileStorage YAML (default) or ROS camera_info YAML",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.add_argument(
         "--views",
@@ -155,7 +162,7 @@ def run(a: argparse.Namespace) -> int:
             drop_outliers=a.drop_outliers,
         )
     with atomic_output(a.out, what="camera file") as tmp:
-        write_camera_file(result, tmp)
+        write_camera_file(result, tmp, format=a.format)
         check_camera_file(tmp, result.camera)  # FileStorage reports no full disk
     if a.json:
         print(json.dumps(report_dict(result, a.out), indent=2))
