@@ -318,7 +318,10 @@ def format_report(r: CameraCalibration, out: Path | None = None) -> str:
     lines.append(f"RMS reprojection error: {r.rms_px:.3f} px")
     lines.append(r.coverage.message)
     std = r.std_intrinsics
-    pm = (lambda i: f" ± {std[i]:.2f}") if len(std) >= 4 else (lambda i: "")
+
+    def pm(i: int) -> str:
+        return f" ± {std[i]:.2f}" if len(std) >= 4 else ""
+
     lines.append(
         f"camera {cam.width}x{cam.height}: fx {cam.fx:.2f}{pm(0)}, fy {cam.fy:.2f}"
         f"{pm(1)}, cx {cam.cx:.2f}{pm(2)}, cy {cam.cy:.2f}{pm(3)} px"
