@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
@@ -44,6 +44,60 @@ from imageglove.streams import SinkStats
 
 FORMAT_NAME = "imageglove-latency"
 FORMAT_VERSION = 1
+
+
+class ReceiverCounts(TypedDict, total=False):
+    """What one output's receiver got: always ``received``; ``receiver_error`` when the
+    receiver failed."""
+
+    received: int
+    receiver_error: str
+
+
+class OutputSummary(ReceiverCounts):
+    """One output in the report: what it sent and its latency (ms), then its receiver's
+    counts (added once the receivers stop)."""
+
+    sent: int
+    dropped: int
+    latency_ms_median: float | None
+    latency_ms_p99: float | None
+    latency_ms_max: float | None
+
+
+class ReportConfig(TypedDict):
+    """The run's settings as the report states them."""
+
+    seconds: float
+    fps: float
+    motion: str
+    recording_frames: int
+    seed: int
+    method: str
+    threads: int
+    camera: str
+
+
+class SourceCounts(TypedDict):
+    """The camera source's frames: captured, processed, dropped as stale, and its rate."""
+
+    captured: int
+    processed: int
+    dropped: int
+    capture_fps: float | None
+
+
+class LatencyReport(TypedDict):
+    """The latency bench's report (docs/benchmark.md, "Latency"), written as JSON."""
+
+    format: str
+    version: int
+    config: ReportConfig
+    source: SourceCounts
+    processing_ms_median: float
+    overlay_ms_median: float
+    tracked_fps: float
+    outputs: dict[str, OutputSummary]
 
 
 @dataclass(frozen=True)
@@ -189,7 +243,7 @@ def _receivers_main(conn: Connection) -> None:
     receivers.append(_http_receiver("view-video", view_port, "/video.mjpg", is_unit=_is_jpeg_end))
     conn.send("connected")
     conn.recv()  # "stop"
-    counts: dict[str, dict[str, Any]] = {}
+    counts: dict[str, ReceiverCounts] = {}
     for rx, close in receivers:
         rx.stop(close)
         counts[rx.name] = {"received": rx.received}
@@ -209,7 +263,7 @@ def _end(child: Any, conn: Connection, interrupted: list[bool]) -> None:
     conn.close()
 
 
-def _summary(stats: SinkStats) -> dict[str, Any]:
+def _summary(stats: SinkStats) -> OutputSummary:
     lat = np.array(stats.latency_ms, dtype=np.float64)
     return {
         "sent": stats.sent,
@@ -222,7 +276,7 @@ def _summary(stats: SinkStats) -> dict[str, Any]:
 
 def run_latency_bench(
     config: LatencyConfig = LatencyConfig(), *, progress: Callable[[str], None] | None = None
-) -> dict[str, Any]:
+) -> LatencyReport:
     """Track ``config.seconds`` of a recording played as a camera with every output on.
 
     Returns the report (docs/benchmark.md, "Latency"): per output ``sent``, ``dropped``,
@@ -318,7 +372,7 @@ def run_latency_bench(
             raise KeyboardInterrupt  # run_live ends quietly at Ctrl-C; the bench stops
         source = grabber.stats()  # now: the camera goes on capturing while we wait
         time.sleep(0.3)  # the last frames reach the receivers
-        outputs = {
+        outputs: dict[str, OutputSummary] = {
             "file": _summary(sinks[4].stats),
             "osc": _summary(sinks[0].stats),
             "vmc": _summary(sinks[1].stats),
@@ -327,10 +381,13 @@ def run_latency_bench(
             "view-video": _summary(view.video_stats),
         }
         conn.send("stop")
-        counts = conn.recv() if conn.poll(30.0) else {}
+        counts: dict[str, ReceiverCounts] = conn.recv() if conn.poll(30.0) else {}
         for name, got in counts.items():
-            if name in outputs:
-                outputs[name].update(got)
+            if name in outputs:  # in the receiver's order: received, then any error
+                if "received" in got:
+                    outputs[name]["received"] = got["received"]
+                if "receiver_error" in got:
+                    outputs[name]["receiver_error"] = got["receiver_error"]
     return {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -359,7 +416,7 @@ def run_latency_bench(
     }
 
 
-def format_report(report: dict[str, Any]) -> str:
+def format_report(report: LatencyReport) -> str:
     """The report as a table."""
     src = report["source"]
     lines = [
@@ -391,5 +448,5 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def report_json(report: dict[str, Any]) -> str:
+def report_json(report: LatencyReport) -> str:
     return json.dumps(report, indent=2)
