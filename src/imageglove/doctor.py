@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cache
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
@@ -170,6 +170,25 @@ def _plain(value: Any) -> Any:
     )
 
 
+class CheckRecord(TypedDict):
+    """One check as the doctor's JSON writes it (``measured`` already plain JSON)."""
+
+    name: str
+    status: str
+    message: str
+    advice: str
+    measured: dict[str, object]
+
+
+class DiagnosisRecord(TypedDict):
+    """The doctor's JSON: overall status, exit code, verdict and every check."""
+
+    status: str
+    exit_code: int
+    verdict: str
+    checks: list[CheckRecord]
+
+
 @dataclass(frozen=True)
 class Check:
     """One finding.
@@ -201,7 +220,7 @@ class Check:
         text = f"{_LABEL[self.status]} {self.name}: {self.message}"
         return f"{text} — {self.advice}" if self.advice else text
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> CheckRecord:
         return {
             "name": self.name,
             "status": self.status.value,
@@ -257,7 +276,7 @@ class Diagnosis:
     def lines(self) -> list[str]:
         return [c.line() for c in self.checks] + [f"verdict: {self.verdict()}"]
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> DiagnosisRecord:
         return {
             "status": self.status.value,
             "exit_code": self.exit_code,
@@ -486,7 +505,7 @@ def check_cap_colors(glove: GloveProfile) -> Check:
         n: "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb))
         for n, rgb in zip(DIGITS, glove.cap_colors_rgb, strict=True)
     }
-    measured: dict[str, Any] = {"cap_colors": hexes}
+    measured: dict[str, object] = {"cap_colors": hexes}
     model = learned_color_model(glove)
     measured["learned_model"] = model is not None
     if model is not None:
@@ -903,7 +922,7 @@ def check_marker(
             for m in seen
             if m.dictionary in _family_of(spec.dictionary) and m.marker_id == spec.marker_id
         ]
-        measured: dict[str, Any] = {
+        measured: dict[str, object] = {
             "found": False,
             "seen": [
                 {"dictionary": m.dictionary, "marker_id": m.marker_id, "side_px": m.side_px}
@@ -1141,7 +1160,7 @@ def check_caps(
     counts = {n: int(c) for n, c in zip(DIGITS, obs.pixel_counts, strict=True)}
     seen = [n for n, s in zip(DIGITS, obs.seen, strict=True) if s]
     missing = [n for n in DIGITS if n not in seen]
-    measured: dict[str, Any] = {
+    measured: dict[str, object] = {
         "seen": seen,
         "missing": missing,
         "area_px": counts,
