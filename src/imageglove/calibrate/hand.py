@@ -37,7 +37,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from enum import Enum
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -298,6 +298,52 @@ class DigitFit:
         return self.values[0:3]
 
 
+class DigitFitReport(TypedDict):
+    """One digit in ``HandCalibration.report`` (lengths in mm, residuals in pixels)."""
+
+    model: str
+    holds: int
+    held_out_rms_px: dict[str, float]
+    rms_px: float
+    observations: int
+    outliers: int
+    lengths_mm: list[float]
+    lengths_std_mm: list[float]
+    total_mm: float
+    total_std_mm: float
+    start_lengths_mm: list[float]
+    base_mm: list[float]
+    base_std_mm: list[float]
+    start_base_mm: list[float]
+    coupling: dict[str, float]
+    determined: dict[str, float]
+
+
+class _HandRunFields(TypedDict, total=False):
+    """What ``imageglove calibrate-hand`` adds to the report: its input and output paths
+    and the recording's frame counts."""
+
+    recording: str
+    out: str
+    frames_read: int
+    marker_frames: int
+
+
+class HandCalibrationReport(_HandRunFields):
+    """``HandCalibration.report``: the fit's summary, as JSON (lengths mm, residuals px)."""
+
+    frames: int
+    holds: int
+    scale: float
+    hand_length_mm: float
+    rms_px: float
+    converged: bool
+    iterations: int
+    condition: float
+    notes: list[str]
+    digits: dict[str, DigitFitReport]
+
+
 @dataclass(frozen=True)
 class HandCalibration:
     """The result of ``calibrate_hand``.
@@ -325,7 +371,7 @@ class HandCalibration:
     def digit(self, name: str) -> DigitFit:
         return self.digits[DIGITS.index(name)]
 
-    def report(self) -> dict[str, Any]:
+    def report(self) -> HandCalibrationReport:
         """A JSON-ready summary (lengths in mm, residuals in pixels)."""
         return {
             "frames": self.frames,

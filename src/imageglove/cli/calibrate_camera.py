@@ -8,7 +8,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -259,10 +259,59 @@ def _calibrate_live(
 # --------------------------------------------------------------------------- report
 
 
-def report_dict(r: CameraCalibration, out: Path | None = None) -> dict[str, Any]:
+class ViewReport(TypedDict):
+    """One used view: its board corners found, its reprojection error and edge width
+    (pixels), and whether it was dropped as an outlier."""
+
+    name: str
+    corners: int
+    error_px: float
+    edge_width_px: float
+    outlier: bool
+
+
+class RejectedReport(TypedDict):
+    name: str
+    reason: str
+
+
+class CoverageReport(TypedDict):
+    """How much of the image the board's views covered, and which zones they missed."""
+
+    fraction: float
+    verdict: str
+    missing_zones: list[str]
+    message: str
+
+
+class _ReportOut(TypedDict, total=False):
+    out: str  # the camera file written, when there is one
+
+
+class CameraReport(_ReportOut):
+    """``imageglove calibrate-camera --json`` (pixels; distortion in OpenCV's order)."""
+
+    board: str
+    board_spec: str
+    image_size: list[int]
+    rms_px: float
+    camera_matrix: list[list[float]]
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion_coefficients: list[float]
+    std_intrinsics: list[float]
+    flags: list[str]
+    views: list[ViewReport]
+    rejected: list[RejectedReport]
+    coverage: CoverageReport
+
+
+def report_dict(r: CameraCalibration, out: Path | None = None) -> CameraReport:
     """The report as JSON-ready data (pixels; distortion in OpenCV's order)."""
     cam = r.camera
-    d: dict[str, Any] = {
+    d: CameraReport = {
         "board": r.board.describe(),
         "board_spec": r.board.spec(),
         "image_size": [cam.width, cam.height],

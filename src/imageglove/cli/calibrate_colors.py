@@ -9,12 +9,15 @@ import shutil
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
 from imageglove.cli.common import add_calibration_arg, positive_int
 from imageglove.errors import InputError
+
+if TYPE_CHECKING:
+    from imageglove.calibrate.colors import ColorCalibration
 
 #: Frames used by default: enough for two folds of held-out testing, quick to process.
 DEFAULT_FRAMES = 8
@@ -80,11 +83,45 @@ def _frames(inputs: list[Path], want: int) -> Iterator[np.ndarray]:
         yield read_image(p)
 
 
-def _report(cal: Any, out: Path) -> dict[str, Any]:
+class CapReport(TypedDict):
+    """One cap in the report: its training pixels, held-out recall and background false
+    positives, and the cap it is nearest to (and confused with)."""
+
+    pixels: int
+    recall: float
+    background_fp: float
+    nearest_cap: str
+    bhattacharyya_nearest: float
+    confused_with: dict[str, float]
+
+
+class SpaceReport(TypedDict):
+    """One candidate colour space's held-out score (``error`` None when infinite)."""
+
+    error: float | None
+    recall_min: float
+    background_fp: float
+
+
+class ColorReport(TypedDict):
+    """``imageglove calibrate-colors --json``: the chosen space, the frames, the paper's
+    white-balance gains, every space's score and every cap's."""
+
+    out: str
+    space: str
+    frames_used: list[int]
+    frames_skipped: list[int]
+    white_balance_gains_rgb: list[float]
+    spaces: dict[str, SpaceReport]
+    caps: dict[str, CapReport]
+    warnings: list[str]
+
+
+def _report(cal: ColorCalibration, out: Path) -> ColorReport:
     from imageglove.hand import DIGITS
 
     chosen = cal.chosen
-    caps = {}
+    caps: dict[str, CapReport] = {}
     for k, name in enumerate(DIGITS):
         others = [j for j in range(len(DIGITS)) if j != k]
         nearest = min(others, key=lambda j: cal.bhattacharyya[k, j])
@@ -119,7 +156,7 @@ def _report(cal: Any, out: Path) -> dict[str, Any]:
     }
 
 
-def _print_text(rep: dict[str, Any]) -> None:
+def _print_text(rep: ColorReport) -> None:
     used, skipped = rep["frames_used"], rep["frames_skipped"]
     print(
         f"calibrate colors: {len(used)} frame(s) used, {len(skipped)} skipped (no palm "
