@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import json
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -449,7 +450,7 @@ def _whole(value: Any, where: str, key: str) -> int:
     return int(value)
 
 
-def camera_from_fields(fields: dict[str, Any], *, where: str = "camera file") -> CameraModel:
+def camera_from_fields(fields: Mapping[str, object], *, where: str = "camera file") -> CameraModel:
     """The camera a parsed camera file describes, validated (``validate_camera``).
 
     Parameters
@@ -465,11 +466,11 @@ def camera_from_fields(fields: dict[str, Any], *, where: str = "camera file") ->
     InputError
         A missing or malformed field, an unknown lens model, an implausible camera.
     """
-    by_norm: dict[str, Any] = {}
+    by_norm: dict[str, object] = {}
     for k, v in fields.items():
         by_norm.setdefault(_norm_key(str(k)), v)
 
-    def find(names: tuple[str, ...]) -> Any:
+    def find(names: tuple[str, ...]) -> object:
         for n in names:
             if n in by_norm:
                 return by_norm[n]

@@ -12,7 +12,7 @@ in its ``MarkerParams``.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, TypedDict
 
 import cv2
 import numpy as np
@@ -50,6 +50,14 @@ from imageglove.marker.tracking import extrapolated_pose
 
 if TYPE_CHECKING:  # glove.py reads MarkerParams from this package
     from imageglove.glove import MarkerSpec
+
+
+class _ParamOverrides(TypedDict, total=False):
+    """The ``MarkerParams`` fields ``MarkerDetector`` also takes as keywords, when given."""
+
+    ambiguity_ratio_max: float
+    ambiguity_floor_px: float
+    threshold_window_px: int
 
 
 class MarkerDetector:
@@ -120,12 +128,13 @@ class MarkerDetector:
             raise InputError(f"params must be a MarkerParams, got {type(params).__name__}")
         if not isinstance(track_partial, bool):
             raise InputError(f"track_partial must be True or False, got {track_partial!r}")
-        overrides = {
-            "ambiguity_ratio_max": ambiguity_ratio_max,
-            "ambiguity_floor_px": ambiguity_floor_px,
-            "threshold_window_px": threshold_window_px,
-        }
-        given: dict[str, Any] = {k: v for k, v in overrides.items() if v is not None}
+        given: _ParamOverrides = {}
+        if ambiguity_ratio_max is not None:
+            given["ambiguity_ratio_max"] = ambiguity_ratio_max
+        if ambiguity_floor_px is not None:
+            given["ambiguity_floor_px"] = ambiguity_floor_px
+        if threshold_window_px is not None:
+            given["threshold_window_px"] = threshold_window_px
         if given:
             params = replace(params, **given)  # validated by MarkerParams
         self.spec = spec

@@ -344,10 +344,12 @@ def params_from_table(table: Mapping[str, Any], where: str) -> MarkerParams:
         raise InputError(f"{where}: {str(exc).removeprefix('MarkerParams.')}") from None
 
 
-def params_to_table(params: MarkerParams) -> dict[str, Any]:
+def params_to_table(params: MarkerParams) -> dict[str, float | list[float]]:
     """The values of ``params`` that differ from the defaults, by profile key (angles in
-    degrees, tuples as lists): what the profile writer writes under ``[marker.params]``."""
-    out: dict[str, Any] = {}
+    degrees, tuples as lists): what the profile writer writes under ``[marker.params]``.
+    Every value is a number or a list of numbers: the one field that may be None
+    (``threshold_window_px``) is None by default, so only a number can differ."""
+    out: dict[str, float | list[float]] = {}
     for f in fields(MarkerParams):
         value = getattr(params, f.name)
         if value == getattr(DEFAULT_MARKER_PARAMS, f.name):
