@@ -29,7 +29,7 @@ import tracemalloc
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
@@ -181,6 +181,14 @@ def _visit(ws_port: int, view_port: int, counts: dict[str, int]) -> None:
         conn.close()
 
 
+class _ClientsAnswer(TypedDict):
+    """What the receivers' process sends back at "stop": messages received per output
+    (with ``visits`` and ``refused_foreign``), and any receiver's failure."""
+
+    counts: dict[str, int]
+    errors: list[str]
+
+
 def _clients_main(conn: Connection, ws_port: int, view_port: int, churn_s: float) -> None:
     """The receivers' process (a process of its own, as real receivers are, so that their
     reading neither competes for the tracker's interpreter lock nor counts in its RSS)."""
@@ -234,7 +242,8 @@ def _clients_main(conn: Connection, ws_port: int, view_port: int, churn_s: float
     for t in threads:
         t.join(CLIENT_TIMEOUT_S)
     counts["view"], counts["view-video"] = events[0], video[0]
-    conn.send({"counts": counts, "errors": errors})
+    answer: _ClientsAnswer = {"counts": counts, "errors": errors}
+    conn.send(answer)
     conn.close()
 
 
@@ -372,7 +381,7 @@ def run_soak(
                     f"{stat.size_diff / 1024:+.1f} KiB in {stat.count_diff:+d} blocks: {where}"
                 )
         conn.send("stop")
-        got: dict[str, Any] = (
+        got: _ClientsAnswer = (
             conn.recv() if conn.poll(30.0) else {"counts": {}, "errors": ["no answer"]}
         )
         counts = got["counts"]

@@ -119,7 +119,6 @@ import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -313,28 +312,25 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
         return np.array(vals)
 
     take("HIERARCHY")
-    joints: list[dict[str, Any]] = []
+    # each joint's place is taken when its block opens (parents first, as in the file) and
+    # filled when it closes
+    joints: list[BVHJoint | None] = []
     n_channels = 0
 
     def joint_block(name: str, parent: int) -> None:
         nonlocal n_channels
         take("{")
         me = len(joints)
-        joints.append(
-            {
-                "name": name,
-                "parent": parent,
-                "offset": None,
-                "channels": (),
-                "first": n_channels,
-                "end": None,
-            }
-        )
+        joints.append(None)
+        offset: np.ndarray | None = None
+        channels: tuple[str, ...] = ()
+        first = n_channels
+        end: np.ndarray | None = None
         while True:
             tok, line = take()
             key = tok.upper()
             if key == "OFFSET":
-                joints[me]["offset"] = numbers(3)
+                offset = numbers(3)
             elif key == "CHANNELS":
                 count_tok, count_line = take()
                 if not count_tok.isdigit():
@@ -343,8 +339,8 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
                 bad = [c for c in chans if c not in _CHANNEL_NAMES]
                 if bad:
                     raise fail(f"unknown channel {bad[0]!r} in joint {name!r}", line)
-                joints[me]["channels"] = chans
-                joints[me]["first"] = n_channels
+                channels = chans
+                first = n_channels
                 n_channels += len(chans)
             elif key == "JOINT":
                 child, _ = take()
@@ -353,14 +349,15 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
                 take("Site")
                 take("{")
                 take("OFFSET")
-                joints[me]["end"] = numbers(3)
+                end = numbers(3)
                 take("}")
             elif key == "}":
                 break
             else:
                 raise fail(f"unexpected {tok!r} in joint {name!r}", line)
-        if joints[me]["offset"] is None:
+        if offset is None:
             raise fail(f"joint {name!r} has no OFFSET", line)
+        joints[me] = BVHJoint(name, parent, offset, channels, first, end)
 
     take("ROOT")
     root, _ = take()
@@ -387,10 +384,7 @@ def parse_bvh(text: str, where: str = "BVH") -> BVH:
     except ValueError:
         raise InputError(f"{where}: MOTION holds a value that is not a number") from None
     return BVH(
-        joints=tuple(
-            BVHJoint(j["name"], j["parent"], j["offset"], j["channels"], j["first"], j["end"])
-            for j in joints
-        ),
+        joints=tuple(j for j in joints if j is not None),  # every block closed
         frame_time_s=frame_time,
         motion=motion,
     )
