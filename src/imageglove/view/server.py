@@ -127,7 +127,94 @@ _SAFE_HEADERS = (
 # --------------------------------------------------------------------------- the page's data
 
 
-def _palm_slab(glove: GloveProfile) -> dict[str, Any]:
+class PalmSlab(TypedDict):
+    """The palm slab (palm frame, mm): ``|x| <= half_width_mm``, ``y`` in ``y_range_mm``,
+    on the plane ``z = -rim_mm``, grown by ``rim_mm`` in every direction."""
+
+    half_width_mm: float
+    y_range_mm: list[float]
+    rim_mm: float
+
+
+class SceneDigit(TypedDict):
+    """One digit in ``/config.json`` (see ``scene_config``)."""
+
+    name: str
+    joint_names: list[str]
+    radius_mm: float
+    cap_radius_mm: float
+    cap_rgb: str
+    anchor_palm_mm: list[float]
+
+
+class Forearm(TypedDict):
+    """The forearm stub: a capsule from ``a_mm`` to ``b_mm`` (palm frame, mm)."""
+
+    a_mm: list[float]
+    b_mm: list[float]
+    radius_mm: float
+
+
+class SceneCamera(TypedDict):
+    """The camera's image size and intrinsics, pixels."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+class SceneConfig(TypedDict):
+    """``/config.json``: what the page needs once (see ``scene_config``)."""
+
+    title: str
+    handedness: str
+    digits: list[SceneDigit]
+    palm: PalmSlab
+    forearm: Forearm
+    marker_size_mm: float
+    wrist_palm_mm: list[float]
+    view_target_mm: list[float]
+    view_radius_mm: float
+    skin_rgb: str
+    camera: SceneCamera
+
+
+class EventPalm(TypedDict):
+    status: str
+    T_camera_palm: list[list[float]] | None
+
+
+class EventDigit(TypedDict):
+    """One digit in a frame's event (see ``frame_event``)."""
+
+    name: str
+    status: str
+    confidence: float
+    joints_deg: dict[str, float | None]
+    radius_mm: float
+    cap_radius_mm: float
+    joints_palm_mm: list[list[float]] | None
+
+
+class FrameEvent(TypedDict):
+    """One frame as the page's event, a JSON object (see ``frame_event``)."""
+
+    seq: int
+    frame: int
+    timestamp_s: float
+    palm: EventPalm
+    wrist_palm_mm: list[float]
+    digits: list[EventDigit]
+    fps: float | None
+    latency_ms: float | None
+    image: bool
+    replay: ReplayState | None
+
+
+def _palm_slab(glove: GloveProfile) -> PalmSlab:
     """The palm as the renderer builds it (``synth.render``): the points within ``rim`` of a
     rectangle on the plane ``z = -rim``; flat top at z = 0, palm frame, mm."""
     width, length = glove.palm_size_mm
@@ -139,7 +226,7 @@ def _palm_slab(glove: GloveProfile) -> dict[str, Any]:
     return {"half_width_mm": half_width, "y_range_mm": [wrist_y, y1], "rim_mm": rim}
 
 
-def scene_config(glove: GloveProfile, camera: CameraModel, *, title: str = "") -> dict[str, Any]:
+def scene_config(glove: GloveProfile, camera: CameraModel, *, title: str = "") -> SceneConfig:
     """What the page needs once: ``/config.json``.
 
     Returns
@@ -159,7 +246,7 @@ def scene_config(glove: GloveProfile, camera: CameraModel, *, title: str = "") -
     palm = _palm_slab(glove)
     hw, (y0, y1), rim = palm["half_width_mm"], palm["y_range_mm"], palm["rim_mm"]
     open_hand = glove.hand.joint_points_palm(np.zeros((5, 4)))
-    digits = []
+    digits: list[SceneDigit] = []
     for i, d in enumerate(glove.hand.digits):
         j0 = open_hand[i, 0]
         anchor = np.array([np.clip(j0[0], -hw, hw), np.clip(j0[1], y0, y1), -rim])
@@ -217,7 +304,8 @@ def _finite_or_none(x: float, digits: int) -> float | None:
     return round(float(x), digits) if math.isfinite(x) else None
 
 
-def _rounded_or_none(a: np.ndarray, digits: int) -> list[Any] | None:
+def _rounded_or_none(a: np.ndarray, digits: int) -> list[list[float]] | None:
+    """A (N, M) array rounded, as lists; None when any value is not finite."""
     return np.round(a, digits).tolist() if np.all(np.isfinite(a)) else None
 
 
@@ -230,7 +318,7 @@ def frame_event(
     latency_ms: float = math.nan,
     image: bool = False,
     replay: ReplayState | None = None,
-) -> dict[str, Any]:
+) -> FrameEvent:
     """One frame as the page's event (a JSON object): what it draws and lists.
 
     Parameters
@@ -253,7 +341,7 @@ def frame_event(
     palm frame, mm: joint 1, joint 2, joint 3, tip; None when the pose does not know
     them); ``fps``, ``latency_ms`` (None when unknown), ``image``, ``replay``.
     """
-    digits = []
+    digits: list[EventDigit] = []
     for d, model in zip(pose.digits, glove.hand.digits, strict=True):
         deg = np.degrees(d.angles_rad)
         digits.append(
