@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator
+import re
+from collections.abc import Generator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,8 +32,17 @@ class Frame:
     arrival_s: float = math.nan
 
 
+def _natural_key(path: Path) -> tuple[list[str | int], str]:
+    """Digits compare as numbers: ``frame_2`` before ``frame_10`` (ffmpeg's ``%d``)."""
+    parts: list[str | int] = [int(t) if t.isdecimal() else t for t in re.split(r"(\d+)", path.name)]
+    return parts, path.name
+
+
 def image_files(folder: Path) -> list[Path]:
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    """The folder's images in name order, numbers in names compared as numbers."""
+    files = sorted(
+        (p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=_natural_key
+    )
     if not files:
         raise InputError(f"{folder}: no images ({', '.join(IMAGE_SUFFIXES)}) in this folder")
     return files
@@ -47,11 +57,12 @@ def read_image(path: Path) -> np.ndarray:
     return image
 
 
-def iter_frames(source: str | Path, *, fps: float = 30.0) -> Iterator[Frame]:
+def iter_frames(source: str | Path, *, fps: float = 30.0) -> Generator[Frame, None, None]:
     """Frames from a video file or an image folder.
 
-    A folder's images are read in name order with timestamps ``index / fps``; a video's
-    timestamps come from its container (falling back to ``index / fps``).
+    A folder's images are read in name order (``image_files``) with timestamps
+    ``index / fps``; a video's timestamps come from its container (falling back to
+    ``index / fps``).
 
     Raises
     ------
@@ -87,3 +98,20 @@ def iter_frames(source: str | Path, *, fps: float = 30.0) -> Iterator[Frame]:
             raise InputError(f"{path}: the video holds no readable frame")
     finally:
         cap.release()
+
+
+def first_frame_size(source: str | Path, *, fps: float = 30.0) -> tuple[int, int]:
+    """(width, height) in pixels of the first frame of a video file or image folder.
+
+    Raises
+    ------
+    InputError
+        As ``iter_frames``, for a source with no readable first frame.
+    """
+    frames = iter_frames(source, fps=fps)
+    try:
+        first = next(frames)
+    finally:
+        frames.close()
+    height, width = first.image_bgr.shape[:2]
+    return width, height
