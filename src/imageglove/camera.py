@@ -157,6 +157,20 @@ class CameraModel:
         K[1, 2] = k * (K[1, 2] + 0.5) - 0.5
         return CameraModel(K, self.dist_coeffs, self.width * factor, self.height * factor)
 
+    def scaled_to(self, width: int, height: int) -> CameraModel:
+        """The same camera delivering frames of ``width`` x ``height`` (a webcam mode or a
+        resized recording of the whole sensor): fx, cx scale by ``width / self.width``, fy,
+        cy by ``height / self.height``, about pixel centres as in ``scaled``; distortion,
+        in normalised coordinates, is unchanged. Only meaningful for the same aspect ratio
+        (``camera_for_frames`` checks that)."""
+        sx, sy = width / self.width, height / self.height
+        K = self.camera_matrix.copy()
+        K[0, 0] *= sx
+        K[1, 1] *= sy
+        K[0, 2] = sx * (K[0, 2] + 0.5) - 0.5
+        K[1, 2] = sy * (K[1, 2] + 0.5) - 0.5
+        return CameraModel(K, self.dist_coeffs, width, height)
+
 
 def _undistort_iter(src: np.ndarray, K: np.ndarray, d: np.ndarray, criteria: tuple) -> np.ndarray:
     """Iterate undistortion to convergence (OpenCV's default stops after 5 iterations):
@@ -172,6 +186,39 @@ def default_camera(width: int = 640, height: int = 480) -> CameraModel:
     f = DEFAULT_FOCAL_PX * width / 640.0
     K = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
     return CameraModel(K, np.zeros(5), width, height)
+
+
+def camera_for_frames(
+    camera: CameraModel, width: int, height: int, *, source: str = "the camera file"
+) -> tuple[CameraModel, str]:
+    """The camera model for frames of ``width`` x ``height``, and a line saying what was
+    done ("" when the sizes match). ``track`` and ``doctor`` both decide with this.
+
+    A calibration at another size of the same aspect ratio (to within a pixel) applies
+    scaled (``CameraModel.scaled_to``); another aspect ratio means a cropped or padded
+    sensor, which no scaling undoes.
+
+    Raises
+    ------
+    InputError
+        The aspect ratios differ; the message says what to do.
+    """
+    if (camera.width, camera.height) == (width, height):
+        return camera, ""
+    sx, sy = width / camera.width, height / camera.height
+    if abs(sx - sy) * max(camera.width, camera.height) > 1.0:
+        raise InputError(
+            f"{source} is for {camera.width}x{camera.height} but the frames are "
+            f"{width}x{height}, another aspect ratio (a cropped or padded image, which no "
+            f"scaling undoes): record at {camera.width}x{camera.height} or a size of the "
+            f"same shape, or calibrate at {width}x{height} ('imageglove calibrate camera') "
+            "and pass that file"
+        )
+    factor = f"{sx:.4g}" if sx == sy else f"{sx:.4g} (x) and {sy:.4g} (y)"
+    return camera.scaled_to(width, height), (
+        f"{source} is calibrated at {camera.width}x{camera.height}; the frames are "
+        f"{width}x{height}, the same aspect ratio, so fx, fy, cx, cy are scaled by {factor}"
+    )
 
 
 def save_camera(camera: CameraModel, path: str | Path) -> None:

@@ -20,7 +20,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from imageglove.camera import CameraModel, default_camera
+from imageglove.camera import CameraModel, camera_for_frames, default_camera
 from imageglove.color import (
     HUE_TOL_DEG,
     MIN_SATURATION,
@@ -31,6 +31,7 @@ from imageglove.color import (
     label_image,
     lut_for,
 )
+from imageglove.errors import InputError
 from imageglove.glove import THESIS_CAP_COLORS, GloveProfile, MarkerSpec, default_glove
 from imageglove.hand import DIGITS
 from imageglove.io.sources import Frame
@@ -364,29 +365,39 @@ def check_camera(camera: CameraModel, *, source: str | None) -> Check:
 def check_resolution(
     camera: CameraModel, width_px: int, height_px: int, *, source: str | None
 ) -> Check:
-    """Whether the camera file is for the frames' size."""
+    """Whether the camera file is for the frames' size, or applies scaled to it (the same
+    aspect ratio: ``camera_for_frames``, as ``track`` decides)."""
     measured = {
         "camera_width_px": camera.width,
         "camera_height_px": camera.height,
         "frame_width_px": int(width_px),
         "frame_height_px": int(height_px),
     }
-    if (camera.width, camera.height) == (width_px, height_px):
-        what = "the camera file" if source else "the assumed default camera"
+    try:
+        # the same decision as track's
+        _, scaling = camera_for_frames(
+            camera, int(width_px), int(height_px), source=source or "the camera file"
+        )
+    except InputError:
         return Check(
             "resolution",
-            Status.OK,
-            f"frames are {width_px}x{height_px}, as {what} expects",
-            "",
+            Status.FAIL,
+            f"the camera file is for {camera.width}x{camera.height} but the frames are "
+            f"{width_px}x{height_px}, another aspect ratio (a cropped or padded image, "
+            "which no scaling undoes); the checks below assume an uncalibrated camera",
+            f"set the webcam to {camera.width}x{camera.height} or a size of the same shape, "
+            f"or calibrate it at {width_px}x{height_px} ('imageglove calibrate camera') and "
+            "pass that file",
             measured,
         )
+    if scaling:
+        return Check("resolution", Status.OK, scaling, "", measured)
+    what = "the camera file" if source else "the assumed default camera"
     return Check(
         "resolution",
-        Status.FAIL,
-        f"the camera file is for {camera.width}x{camera.height} but the frames are "
-        f"{width_px}x{height_px}; the checks below assume an uncalibrated camera",
-        f"set the webcam to {camera.width}x{camera.height}, or calibrate it at "
-        f"{width_px}x{height_px} ('imageglove calibrate camera') and pass that file",
+        Status.OK,
+        f"frames are {width_px}x{height_px}, as {what} expects",
+        "",
         measured,
     )
 
@@ -1568,8 +1579,9 @@ def diagnose(
             checks.append(no_frames())
         return Diagnosis(tuple(checks))
     resolution = check_resolution(cam, w, h, source=camera_source if given_camera else None)
-    if resolution.status is not Status.OK:
-        cam = default_camera(w, h)
+    cam = (
+        camera_for_frames(cam, w, h)[0] if resolution.status is Status.OK else default_camera(w, h)
+    )
     detector = cap_detector(prof)
     tracker_marker = MarkerDetector(prof.marker, cam)
     records: list[FrameRecord] = []

@@ -217,16 +217,33 @@ def _sinks(
     return sinks
 
 
+def _camera(a: argparse.Namespace) -> Any:
+    """The camera model: the calibration (or an uncalibrated webcam) for a recording's
+    frame size, decided as ``doctor`` decides it (``camera_for_frames``)."""
+    from imageglove.camera import camera_for_frames, default_camera, load_camera
+    from imageglove.io.sources import first_frame_size
+
+    camera = load_camera(a.calibration) if a.calibration else None
+    if a.camera is not None:  # a live camera: its frames must have the calibration's size
+        return camera if camera is not None else default_camera()
+    width, height = first_frame_size(a.input, fps=a.fps or 30.0)
+    if camera is None:
+        return default_camera(width, height)
+    camera, note = camera_for_frames(camera, width, height, source=str(a.calibration))
+    if note:
+        print(note, file=sys.stderr)
+    return camera
+
+
 def run(a: argparse.Namespace) -> int:
     import cv2
 
-    from imageglove.camera import default_camera, load_camera
     from imageglove.glove import default_glove, load_glove
     from imageglove.live import run_live
     from imageglove.pipeline import Method, Tracker, TrackerOptions
 
     _check(a)
-    camera = load_camera(a.calibration) if a.calibration else default_camera()
+    camera = _camera(a)
     glove = load_glove(a.glove) if a.glove else default_glove()
     tracker = Tracker(camera, glove, options=TrackerOptions(method=Method(a.method)))
     cv2.setNumThreads(1)  # tracking is timed and tuned on one core
