@@ -62,9 +62,18 @@ def annotate(
 def _text(
     img: np.ndarray, text: str, org: tuple[int, int], scale: float, color: tuple[int, ...]
 ) -> None:
-    """Text with a dark outline, legible on any background."""
-    for c, t in (((0, 0, 0), 3), (color, 1)):
-        cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, c, t, cv2.LINE_AA)
+    """Text on a solid dark box, legible on any background and crisp in a video.
+
+    Not a thick dark copy of the text under a thin one: OpenCV advances each glyph by
+    more at a greater thickness, so the outline drifts right of the text (a ghost), and
+    thin coloured strokes on a busy background smear under the video codec's halved
+    chroma resolution. On a uniform box they stay sharp."""
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    (w, h), baseline = cv2.getTextSize(text, font, scale, 1)
+    x, y = org
+    pad = 2
+    cv2.rectangle(img, (x - pad, y - h - pad), (x + w + pad, y + baseline + 1), (0, 0, 0), -1)
+    cv2.putText(img, text, org, font, scale, color, 1, cv2.LINE_AA)
 
 
 def _pt(p: np.ndarray) -> tuple[int, int]:
