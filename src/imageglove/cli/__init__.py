@@ -38,8 +38,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--method", choices=method_choices(), default=method_choices()[-1])
 
+    from imageglove.synth.motions import MotionName
+
     r = sub.add_parser("render", help="render a synthetic gloved-hand sequence with its truth")
-    r.add_argument("motion", choices=["fist", "scissors", "open", "free"])
+    r.add_argument(
+        "motion",
+        choices=[m.value for m in MotionName],
+        help="the thesis's four experiments, the bench's motions, or 'calibrate' (the "
+        "motion 'calibrate hand' fits to, docs/calibration-hand.md)",
+    )
     r.add_argument("--out", type=Path, required=True, help="output folder")
     r.add_argument("--frames", type=positive_int, default=90)
     r.add_argument("--fps", type=positive_float, default=30.0)
