@@ -3,20 +3,34 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+PYTEST := $(BIN)/python -m pytest -q
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test test-slow test-all bench lint clean
 
+# First use: a minute or two, so say what is happening and let pip show what it installs.
 $(STAMP): pyproject.toml
-	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@echo "make: setting up $(VENV) (once; about 1-2 minutes)"
+	@test -x $(BIN)/python || { echo "make: [1/3] creating the virtual environment $(VENV)"; \
+		$(PYTHON) -m venv $(VENV); }
+	@echo "make: [2/3] upgrading pip"
 	@$(BIN)/python -m pip install --quiet --upgrade pip
-	@$(BIN)/python -m pip install --quiet -e '.[test]'
+	@echo "make: [3/3] installing imageglove and its dependencies (numpy, OpenCV, SciPy, ...)"
+	@$(BIN)/python -m pip install --progress-bar on -e '.[test]'
 	@touch $(STAMP)
+	@echo "make: $(VENV) is ready ('. $(BIN)/activate' puts imageglove on PATH)"
 
 demo: $(STAMP)
 	$(BIN)/imageglove demo --out demo-output
 
+# Everything but the end-to-end tests marked slow (make test-all runs those too).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(PYTEST) -m "not slow"
+
+test-slow: $(STAMP)
+	$(PYTEST) -m slow
+
+# Every test: the fast ones first, then the slow ones.
+test-all: test test-slow
 
 bench: $(STAMP)
 	$(BIN)/imageglove bench
