@@ -40,7 +40,10 @@ CHROMIUM_ARGS = [
     "--disable-sync",
 ]
 FRAMES = 24
-FPS = 8.0  # 3 s of recording: time for every receiver to connect while it plays
+FPS = 8.0
+#: How long a receiver may take to get ready (Chromium starting on a loaded machine): a
+#: bound on waiting for a condition, never a pause.
+READY_S = 90.0
 
 
 def free_port() -> int:
@@ -120,7 +123,7 @@ class WsReceiver:
         self.thread.start()
 
     def _run(self) -> None:
-        deadline = time.monotonic() + 20.0
+        deadline = time.monotonic() + READY_S
         ws = None
         while ws is None and time.monotonic() < deadline and not self.stop.is_set():
             # wait for the port to listen (websocket-client leaks the socket of a refused
@@ -131,9 +134,10 @@ class WsReceiver:
             except OSError:
                 time.sleep(0.02)
                 continue
-            ws = websocket.create_connection(f"ws://127.0.0.1:{self.port}/", timeout=0.5)
+            ws = websocket.create_connection(f"ws://127.0.0.1:{self.port}/", timeout=READY_S)
         if ws is None:
             return
+        ws.settimeout(0.2)  # recv polls, so that close() is seen
         self.connected.set()
         try:
             while not self.stop.is_set():
@@ -156,50 +160,86 @@ class WsReceiver:
         self.thread.join()
 
 
-def browse_view(port: int, seen: dict[str, Any], started: threading.Event) -> None:
-    """Open the live view while tracking runs; note what the page showed."""
+def browse_view(port: int, seen: dict[str, Any], ready: threading.Event) -> None:
+    """Open the live view; set ``ready`` once the page is up (or at once without a
+    browser), then note what the page showed."""
     try:
         from playwright import sync_api
     except ImportError:
+        ready.set()
         return
     if not CHROMIUM.exists():
+        ready.set()
         return
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+    try:
+        with sync_api.sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+            try:
+                _browse(sync_api, browser.new_page(), port, seen, ready)
+            finally:
+                browser.close()
+    finally:
+        ready.set()
+
+
+def _browse(sync_api: Any, page: Any, port: int, seen: dict[str, Any], ready: threading.Event):
+    page.set_default_timeout(READY_S * 1000)
+    deadline = time.monotonic() + READY_S
+    while True:  # until the view's server listens
         try:
-            page = browser.new_page()
-            deadline = time.monotonic() + 20.0
-            while time.monotonic() < deadline:
-                try:
-                    page.goto(f"http://127.0.0.1:{port}/", timeout=2000)
-                    break
-                except sync_api.Error:
-                    time.sleep(0.05)
-            started.set()
-            page.wait_for_function(
-                "window.imageglove && window.imageglove.frames >= 3 && "
-                "window.imageglove.drawnSeq > 0",
-                timeout=15000,
-            )
-            seen["frames"] = page.evaluate("window.imageglove.frames")
-            seen["tip"] = page.evaluate("window.imageglove.jointScreen('index', 3)")
-            seen["image_width"] = page.evaluate(
-                "Math.max(...[...document.images].map(i => i.naturalWidth))"
-            )
-            seen["last_frame"] = page.evaluate("window.imageglove.last.frame")
-        finally:
-            browser.close()
+            page.goto(f"http://127.0.0.1:{port}/")
+            break
+        except sync_api.Error:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+    page.wait_for_function("window.imageglove && window.imageglove.config")
+    ready.set()
+    page.wait_for_function(
+        "window.imageglove && window.imageglove.frames >= 3 && window.imageglove.drawnSeq > 0"
+    )
+    widest = "Math.max(...[...document.images].map(i => i.naturalWidth))"
+    page.wait_for_function(f"{widest} > 0")  # the camera image has loaded
+    seen["frames"] = page.evaluate("window.imageglove.frames")
+    seen["tip"] = page.evaluate("window.imageglove.jointScreen('index', 3)")
+    seen["image_width"] = page.evaluate(widest)
+    seen["last_frame"] = page.evaluate("window.imageglove.last.frame")
+
+
+def _wait_until(cond: Any, what: str) -> None:
+    deadline = time.monotonic() + READY_S
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.01)
 
 
 def test_every_stream_delivers_what_the_pose_file_holds(
-    recording: Path, tmp_path: Path, capsys
+    recording: Path, tmp_path: Path, capsys, monkeypatch
 ) -> None:
+    from imageglove.io import realtime
+
     osc, vmc = OscReceiver(), VmcReceiver()
     ws_port, view_port = free_port(), free_port()
     ws = WsReceiver(ws_port)
     seen: dict[str, Any] = {}
-    page_started = threading.Event()
-    browser = threading.Thread(target=browse_view, args=(view_port, seen, page_started))
+    page_ready = threading.Event()
+    go = threading.Event()  # set by the test only to release a run that failed
+
+    class ReplayWhenReady(realtime.ReplayCamera):
+        """The recording starts playing once the WebSocket client and the page are
+        connected (the servers start inside 'track'), however long that takes."""
+
+        def read(self) -> Any:
+            _wait_until(
+                lambda: go.is_set() or (ws.connected.is_set() and page_ready.is_set()),
+                "the WebSocket client and the page",
+            )
+            go.set()
+            return super().read()
+
+    monkeypatch.setattr(realtime, "ReplayCamera", ReplayWhenReady)
+    browser = threading.Thread(target=browse_view, args=(view_port, seen, page_ready))
     browser.start()
     poses = tmp_path / "poses.jsonl"
     try:
@@ -223,14 +263,17 @@ def test_every_stream_delivers_what_the_pose_file_holds(
             ]
         )
         out, err = capsys.readouterr()
-        browser.join(timeout=30)
-        time.sleep(0.3)
+        browser.join(READY_S)
+        assert code == 0, err
+        stream = read_pose_stream(poses)
+        # the datagrams are sent; their receivers' threads may still be reading them
+        _wait_until(lambda: len(osc.frames) >= len(stream), "the OSC receiver")
+        _wait_until(lambda: len(vmc.bundles) >= len(stream), "the VMC receiver")
     finally:
+        go.set()  # nothing may wait for the receivers any more
         ws.close()
         osc.close()
         vmc.close()
-    assert code == 0, err
-    stream = read_pose_stream(poses)
     records = {rec["frame"]: rec for _, rec in iter_records(poses)}
     assert len(stream) >= FRAMES // 2 and stream.frames[-1] == FRAMES - 1
     assert f"osc 127.0.0.1:{osc.port}: {len(stream)} sent, 0 dropped" in out

@@ -308,6 +308,14 @@ def test_replay_loops_and_pauses_and_seeks(tmp_path: Path) -> None:
         assert sink.frames[:12] == [0, 1, 2, 3, 4, 0, 1, 2, 3, 4, 0, 1]
         player.pause()
         assert player.state()["playing"] is False
+        # a frame taken just before the pause may still be on its way to the sink
+        _wait_for(
+            lambda: (
+                player.frames_sent == len(sink.frames)
+                and sink.frames[-1] == player.state()["position"]
+            ),
+            "the last frame before the pause",
+        )
         n = len(sink.frames)
         player.seek(0.75)  # while paused: shows that one frame
         _wait_for(lambda: len(sink.frames) > n, "the frame seeked to")
