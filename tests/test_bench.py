@@ -82,6 +82,7 @@ def tiny_report() -> dict:
     return run_bench(config)
 
 
+@pytest.mark.slow
 def test_report_has_every_promised_key(tiny_report: dict) -> None:
     report = json.loads(json.dumps(tiny_report, allow_nan=False))  # strict JSON
     assert report["format"] == "imageglove-bench" and report["version"] == 1
@@ -158,6 +159,7 @@ def test_conditions_are_chosen_by_name() -> None:
         BenchConfig(frames_per_condition=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", list(Method))
 def test_a_reused_tracker_starts_like_a_fresh_one(method: Method) -> None:
     """The bench resets one tracker per method between sequences (building one costs
@@ -182,6 +184,7 @@ def test_image_motion_of_the_sweep() -> None:
     np.testing.assert_allclose(image_motion_px(still, CAMERA, GLOVE), 0.0, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_bench_command_prints_both_tables(capsys) -> None:
     assert main(["bench", "--frames", "3", "--conditions", "still", "occluded"]) == 0
     out = capsys.readouterr().out

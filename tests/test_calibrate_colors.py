@@ -230,6 +230,7 @@ def test_apply_gains_identity(rng: np.random.Generator) -> None:
     np.testing.assert_array_equal(apply_gains(rgb, np.ones(3)), rgb)
 
 
+@pytest.mark.slow
 def test_calibration_under_warm_light_separates_the_caps(
     warm_calibration_frames: RenderedSequence,
 ) -> None:

@@ -82,6 +82,7 @@ def test_glove_init_and_check(tmp_path: Path, capsys) -> None:
     assert code == 0 and "left hand, 170 mm" in out
 
 
+@pytest.mark.slow
 def test_bench_json_has_the_promised_summary(capsys) -> None:
     code, out, _ = run(
         ["bench", "--json", "--frames", "4", "--conditions", "still", "sweep"], capsys

@@ -22,6 +22,8 @@ from imageglove.cli import main
 from imageglove.glove import default_glove
 from imageglove.io.posestream import iter_records, read_pose_stream
 
+pytestmark = pytest.mark.slow  # a rendered clip tracked in real time, every stream on
+
 pythonosc = pytest.importorskip("pythonosc")
 websocket = pytest.importorskip("websocket")
 from pythonosc.dispatcher import Dispatcher  # noqa: E402

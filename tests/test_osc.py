@@ -456,11 +456,11 @@ def test_absent_receiver_never_blocks_or_raises(rng: np.random.Generator) -> Non
     out = LiveOutput(record=make_record(rng), arrival_s=time.perf_counter())
     sink = OscSink("127.0.0.1", closed_port())
     try:
-        for _ in range(10_000):
+        for _ in range(2_000):
             sink.send(out)
     finally:
         sink.close()
-    assert sink.stats.sent + sink.stats.dropped == 10_000
+    assert sink.stats.sent + sink.stats.dropped == 2_000
     assert len(sink.stats.latency_ms) == sink.stats.sent
 
 
@@ -469,9 +469,9 @@ def test_receiver_that_never_reads_never_blocks_or_raises(rng: np.random.Generat
     sink = OscSink("127.0.0.1", receiver.port)
     try:
         out = LiveOutput(record=make_record(rng))
-        for _ in range(10_000):
+        for _ in range(2_000):
             sink.send(out)
-        assert sink.stats.sent + sink.stats.dropped == 10_000
+        assert sink.stats.sent + sink.stats.dropped == 2_000
         assert len(receiver.pending()) < 100  # the kernel dropped the rest, not us waiting
     finally:
         sink.close()

@@ -29,6 +29,7 @@ def thesis_runs() -> dict[str, dict]:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["fist", "scissors", "open"])
 def test_thesis_method_on_the_thesis_experiments(thesis_runs: dict, name: str) -> None:
     s = thesis_runs[name]
@@ -39,6 +40,7 @@ def test_thesis_method_on_the_thesis_experiments(thesis_runs: dict, name: str) -
     assert s["tracked_fraction"] >= 0.95
 
 
+@pytest.mark.slow
 def test_thesis_method_cannot_see_abduction_or_the_thumb(thesis_runs: dict) -> None:
     """The thesis fixes abduction and the thumb: free motion shows what that costs."""
     free = thesis_runs["free"]
@@ -116,6 +118,7 @@ def both_methods() -> dict[str, dict[str, dict]]:
     return out
 
 
+@pytest.mark.slow
 def test_full_method_is_at_least_as_accurate_as_the_thesis(both_methods: dict) -> None:
     """Regression pin (issue 3): on the thesis's four experiments the full method is no
     worse than the thesis method, pooled over the experiments."""
@@ -131,6 +134,7 @@ def test_full_method_is_at_least_as_accurate_as_the_thesis(both_methods: dict) -
     )
 
 
+@pytest.mark.slow
 def test_full_method_estimates_the_thumb(both_methods: dict) -> None:
     free_full, free_thesis = both_methods["full"]["free"], both_methods["thesis"]["free"]
     assert free_full["thumb_error_deg_median"] < 6.0
@@ -213,6 +217,7 @@ def test_palm_is_predicted_over_a_short_gap_then_lost() -> None:
     assert statuses[-1] is PalmStatus.LOST
 
 
+@pytest.mark.slow
 def test_palm_source_is_reported_and_the_thesis_detects_only() -> None:
     seq = render_sequence("fist", CAMERA, GLOVE, frames=40, seed=1)
     sources: dict[Method, set] = {m: set() for m in Method}

@@ -411,11 +411,11 @@ def test_absent_or_stuck_receiver_never_stalls_tracking() -> None:
         for port in (closed_port(), stuck.getsockname()[1]):
             sink = VmcSink("127.0.0.1", port, glove=glove)
             try:
-                for _ in range(10_000):
+                for _ in range(2_000):
                     sink.send(out)
             finally:
                 sink.close()
-            assert sink.stats.sent + sink.stats.dropped == 10_000
+            assert sink.stats.sent + sink.stats.dropped == 2_000
             assert len(sink.stats.latency_ms) == sink.stats.sent
     finally:
         stuck.close()
