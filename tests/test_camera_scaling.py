@@ -12,7 +12,8 @@ import pytest
 from imageglove.camera import CameraModel, camera_for_frames, default_camera
 from imageglove.cli import main
 from imageglove.errors import InputError
-from imageglove.io.posestream import read_pose_stream
+from imageglove.io.posestream import read_truth
+from pose_factory import as_stream, read_stream
 
 DISTORTED = CameraModel(
     np.array([[612.0, 0.0, 322.5], [0.0, 611.0, 236.0], [0.0, 0.0, 1.0]]),
@@ -85,9 +86,9 @@ def test_track_and_doctor_agree_on_a_scaled_calibration(recordings: Path, capsys
     _, err = capsys.readouterr()
     assert code == 0
     assert "calibrated at 640x480; the frames are 320x240" in err
-    stream = read_pose_stream(poses)
+    stream = read_stream(poses)
     assert len(stream) == 3
-    truth = read_pose_stream(recordings / "truth.jsonl")
+    truth = as_stream(list(read_truth(recordings / "truth.jsonl")))
     # the palm where the truth has it: the scaled intrinsics are the right ones
     seen = ~np.isnan(stream.T_camera_palm[:, 0, 0])
     assert seen.any()
@@ -120,4 +121,4 @@ def test_track_without_calibration_assumes_a_webcam_of_the_frames_size(
     poses = tmp_path / "p.jsonl"
     assert main(["track", str(recordings / "half"), "--out", str(poses)]) == 0
     capsys.readouterr()
-    assert len(read_pose_stream(poses)) == 3
+    assert len(read_stream(poses)) == 3

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 ACTIVATE = ". .venv/bin/activate"
 SHELLS = ("sh", "bash", "console")
-PROGRAMS = ("imageglove", ".venv/bin/imageglove")
+PROGRAMS = ("imageglove ", ".venv/bin/imageglove ")
 INLINE = re.compile(r"`((?:\.venv/bin/)?imageglove [a-z][^`]*)`")
 
 
@@ -93,7 +93,8 @@ def test_every_command_shown_parses(doc: str, line: str) -> None:
 
 @pytest.mark.parametrize(("doc", "line"), SYNOPSES, ids=[f"{d}:{c[:70]}" for d, c in SYNOPSES])
 def test_every_command_named_exists(doc: str, line: str) -> None:
-    # A synopsis or a sentence may leave out what the command requires and write a value
+    # A synopsis or a sentence may leave out what the command requires (or a flag's value,
+    # naming just the flag) and write a value
     # as a placeholder (--fps F) or as alternatives (--method thesis|full), nothing else.
     args = _args(_words(line))
     k = next((i for i, a in enumerate(args) if "|" in a), None)
@@ -101,7 +102,10 @@ def test_every_command_named_exists(doc: str, line: str) -> None:
     for variant in variants:
         error = _parse_error(variant)
         placeholder = error is not None and re.search(r"got '[A-Z][A-Z_]*'", error)
-        ok = error is None or "arguments are required" in error or placeholder
+        left_out = error is not None and (
+            "arguments are required" in error or "expected one argument" in error
+        )
+        ok = error is None or left_out or placeholder
         assert ok, f"{doc}: `{line}`: {error}"
 
 

@@ -23,8 +23,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+
+from imageglove.geometry import matrix_from_rotvec, rotvec_from_matrix
 
 
 @dataclass(frozen=True)
@@ -96,13 +97,14 @@ class FilterSettings:
     ``palm_translation`` mm (beta per mm/s); ``palm_rotation`` radians (beta per rad/s).
     ``enabled`` switches all filtering off.
 
-    The per-frame estimates are already quiet (a still rendered hand: 0.089 mm tip
-    standard deviation unfiltered), so the filter's job is the last bit of jitter without
-    lag: a low cutoff when still that opens fast with speed, with a quick speed estimate
-    (8 Hz) for the angles so a closing fist is not held back at its onset. Measured on
-    rendered sequences (45–60 frames): 0.069 mm still-hand tip jitter (0.089 unfiltered)
-    and a fist fingertip median of 0.70 mm (0.62 unfiltered); the paper's 1 Hz speed
-    cutoff gave 1.32 mm, and a 1.5 Hz cutoff with small betas 17 mm (lag).
+    The per-frame estimates are already quiet (a still rendered hand's tips move by a
+    fraction of a millimetre unfiltered), so the filter's job is the last bit of jitter
+    without lag: a low cutoff when still that opens fast with speed, with a quick speed
+    estimate (8 Hz) for the angles so a closing fist is not held back at its onset. Chosen
+    on rendered sequences: these defaults lower the still hand's jitter and cost the fist
+    little; the paper's 1 Hz speed cutoff, or a 1.5 Hz cutoff with small betas, lag a
+    closing fist by millimetres (the bench's ``still`` and ``sweep`` conditions,
+    docs/benchmark.md, measure jitter and lag).
     """
 
     enabled: bool = True
@@ -175,7 +177,7 @@ class PalmFilter:
         else:
             dt = max(float(t_s) - self._t, 1e-3)
             # the measured rotation relative to the last output, as a rotation vector
-            d = cv2.Rodrigues(T_meas[:3, :3] @ self._T[:3, :3].T)[0].reshape(3)
+            d = rotvec_from_matrix(T_meas[:3, :3] @ self._T[:3, :3].T)
             if not self.settings.enabled:
                 out = T_meas.copy()
             else:
@@ -184,11 +186,11 @@ class PalmFilter:
                 step = filt - self._rotvec_acc
                 self._rotvec_acc = filt
                 out = np.eye(4)
-                out[:3, :3] = cv2.Rodrigues(step)[0] @ self._T[:3, :3]
+                out[:3, :3] = matrix_from_rotvec(step) @ self._T[:3, :3]
                 out[:3, 3] = self._trans.filter(T_meas[:3, 3], t_s)
             self._vel_t = _limit((out[:3, 3] - self._T[:3, 3]) / dt, MAX_PREDICT_SPEED_MM_S)
             self._vel_w = _limit(
-                cv2.Rodrigues(out[:3, :3] @ self._T[:3, :3].T)[0].reshape(3) / dt,
+                rotvec_from_matrix(out[:3, :3] @ self._T[:3, :3].T) / dt,
                 MAX_PREDICT_SPEED_RAD_S,
             )
         self._T = out
@@ -204,7 +206,7 @@ class PalmFilter:
         damp = 0.5 ** (unseen_s / 0.1)
         out = np.eye(4)
         out[:3, 3] = self._T[:3, 3] + self._vel_t * dt * damp
-        out[:3, :3] = cv2.Rodrigues(self._vel_w * dt * damp)[0] @ self._T[:3, :3]
+        out[:3, :3] = matrix_from_rotvec(self._vel_w * dt * damp) @ self._T[:3, :3]
         return out
 
 

@@ -18,6 +18,7 @@ from imageglove.cli.common import (
     positive_int,
 )
 from imageglove.errors import InputError
+from imageglove.streams.access import MAX_CLIENTS
 
 #: ``--vmc`` with no address: VSeeFace's (and most VMC receivers') default.
 VMC_DEFAULT = "127.0.0.1:39539"
@@ -106,6 +107,23 @@ def register(sub: Any) -> None:
         help="address the WebSocket and the live view listen on (default "
         "127.0.0.1: this computer only; 0.0.0.0 opens them to the network)",
     )
+    o.add_argument(
+        "--max-clients",
+        type=positive_int,
+        default=MAX_CLIENTS,
+        metavar="N",
+        help=f"most connections the WebSocket and the live view each serve at once "
+        f"(default {MAX_CLIENTS})",
+    )
+    o.add_argument(
+        "--allow-origin",
+        action="append",
+        default=[],
+        metavar="ORIGIN",
+        help="a web page origin that may read the WebSocket besides its own, e.g. "
+        "http://localhost:3000, or null for a page opened from a file (repeatable; "
+        "docs/streams.md)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -135,15 +153,23 @@ def _check(a: argparse.Namespace) -> None:
         raise InputError("--realtime plays INPUT as a camera; a live camera is real time already")
     if not live and not a.input.exists():
         raise InputError(f"{a.input}: no such video file or image folder")
+    from imageglove.io.outputs import refuse_overwriting_inputs
+
+    refuse_overwriting_inputs(
+        [("--out", a.out), ("--video", a.video)], [a.input, a.calibration, a.glove]
+    )
 
 
 @contextlib.contextmanager
-def open_frames(a: argparse.Namespace) -> Iterator[tuple[Any, str, Any]]:
-    """(frames, a one-line description, the grabber or None) for the parsed arguments."""
+def open_frames(
+    a: argparse.Namespace, damaged: list[int] | None = None
+) -> Iterator[tuple[Any, str, Any]]:
+    """(frames, a one-line description, the grabber or None) for the parsed arguments;
+    the numbers of a video's frames that cannot be decoded go to ``damaged``."""
     from imageglove.io.sources import iter_frames
 
     if a.camera is None and not a.realtime:
-        yield iter_frames(a.input, fps=a.fps or 30.0), str(a.input), None
+        yield iter_frames(a.input, fps=a.fps or 30.0, damaged=damaged), str(a.input), None
         return
     from imageglove.io.realtime import Camera, LatestFrameGrabber, ReplayCamera
 
@@ -173,10 +199,12 @@ def _sinks(
 ) -> list[Any]:
     """Open the streams (``files=False``) or the files (``files=True``) the arguments ask
     for; each is closed by ``stack``."""
+    from imageglove.streams.files import closer
+
     sinks: list[Any] = []
 
     def opened(sink: Any) -> Any:
-        stack.callback(sink.close)
+        stack.push(closer(sink))
         sinks.append(sink)
         return sink
 
@@ -203,17 +231,27 @@ def _sinks(
     if a.ws is not None:
         from imageglove.streams.websocket import WebSocketSink
 
-        ws = opened(WebSocketSink(a.ws, host=a.host))
+        ws = opened(
+            WebSocketSink(
+                a.ws, host=a.host, max_clients=a.max_clients, allow_origins=a.allow_origin
+            )
+        )
         print(f"websocket: ws://{a.host}:{ws.port}/", file=sys.stderr)
     if a.view is not None:
         from imageglove.view.server import LiveView
 
         view = opened(
             LiveView(
-                glove=glove, camera=camera, host=a.host, port=a.view, port_option="--view PORT"
+                glove=glove,
+                camera=camera,
+                host=a.host,
+                port=a.view,
+                port_option="--view PORT",
+                max_clients=a.max_clients,
             )
         )
         print(f"live view: {view.url}", file=sys.stderr)
+    _warn_exposure(a.host, sinks)
     return sinks
 
 
@@ -235,6 +273,23 @@ def _camera(a: argparse.Namespace) -> Any:
     return camera
 
 
+def _warn_exposure(host: str, sinks: list[Any]) -> None:
+    """One line when the WebSocket or the view listens beyond this computer."""
+    from imageglove.streams.access import exposure_warning
+    from imageglove.streams.websocket import WebSocketSink
+    from imageglove.view.server import LiveView
+
+    services = {}
+    for sink in sinks:
+        if isinstance(sink, WebSocketSink):
+            services["WebSocket"] = sink.port
+        elif isinstance(sink, LiveView):
+            services["live view"] = sink.port
+    line = exposure_warning(host, services)
+    if line:
+        print(line, file=sys.stderr)
+
+
 def run(a: argparse.Namespace) -> int:
     import cv2
 
@@ -250,9 +305,13 @@ def run(a: argparse.Namespace) -> int:
     # Streams first (servers take a moment to start, and a live camera's frames would go
     # stale meanwhile), then the source, then the files: a port in use or a missing camera
     # must not truncate an existing pose stream.
+    damaged: list[int] = []
     with contextlib.ExitStack() as streams:
         sinks = _sinks(a, camera, glove, streams, files=False)
-        with open_frames(a) as (frames, description, grabber), contextlib.ExitStack() as files:
+        with (
+            open_frames(a, damaged) as (frames, description, grabber),
+            contextlib.ExitStack() as files,
+        ):
             sinks += _sinks(a, camera, glove, files, files=True)
             if grabber is not None:
                 print(f"tracking {description}; Ctrl-C stops", file=sys.stderr)
@@ -265,8 +324,20 @@ def run(a: argparse.Namespace) -> int:
                 draw_overlay=bool(a.video) or a.view is not None,
                 max_frames=a.frames,
             )
+            if damaged:
+                # a failed run: the annotated video is discarded, the pose stream keeps
+                # the frames that were read (it is streamed)
+                from imageglove.io.sources import damage_message
+
+                total = summary.frames + len(damaged) if summary.stopped == "end of input" else 0
+                kept = f"; --out holds the {summary.frames} frames read" if a.out else ""
+                raise InputError(damage_message(a.input, damaged, total) + kept)
             source = None if grabber is None else grabber.stats()
             ended = None if grabber is None else grabber.ended_reason
+            if a.realtime and ended and " failed after " in ended:
+                # the recording could not be read to its end (a damaged video): the
+                # grabber says so instead of raising; a failed run all the same
+                raise InputError(ended)
     lines = [
         f"tracked {summary.frames} frames from {description} "
         f"({summary.processing_ms_median:.1f} ms each, median)"

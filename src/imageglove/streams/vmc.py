@@ -36,10 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from imageglove.geometry import frame_from_axes, quat_xyzw_from_matrix
 from imageglove.glove import GloveProfile
-from imageglove.hand import DIGITS, JOINT_NAMES, Handedness
+from imageglove.hand import DIGITS, Handedness
 from imageglove.streams import LiveOutput, SinkStats
-from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message, quat_xyzw
+from imageglove.streams.osc import MAX_DATAGRAM_BYTES, UdpSender, encode_message
 
 #: The VMC protocol's usual receiving port (Marionettes, VSeeFace's receiver).
 VMC_PORT = 39539
@@ -84,12 +85,6 @@ def R_rh_palm(handedness: Handedness) -> np.ndarray:
     return M_UNITY_RH @ U_unity_palm(handedness)
 
 
-def _frame(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    x = x / np.linalg.norm(x)
-    z = z / np.linalg.norm(z)
-    return np.column_stack([x, np.cross(z, x), z])
-
-
 def rest_frames_rh(handedness: Handedness) -> np.ndarray:
     """(5, 3, 3) the avatar's T-pose bone frames in ``rh``, ``DIGITS`` order: columns x
     along the bone, y = z × x, z its palmar side (the way flexion bends it).
@@ -100,8 +95,8 @@ def rest_frames_rh(handedness: Handedness) -> np.ndarray:
     s = 1.0 if handedness == "right" else -1.0
     rt = 1.0 / math.sqrt(2.0)
     M = M_UNITY_RH
-    finger = _frame(M @ np.array([s, 0.0, 0.0]), M @ np.array([0.0, -1.0, 0.0]))
-    thumb = _frame(M @ np.array([s * rt, 0.0, rt]), M @ np.array([s * rt, 0.0, -rt]))
+    finger = frame_from_axes(M @ np.array([s, 0.0, 0.0]), M @ np.array([0.0, -1.0, 0.0]))
+    thumb = frame_from_axes(M @ np.array([s * rt, 0.0, rt]), M @ np.array([s * rt, 0.0, -rt]))
     return np.stack([thumb] + [finger] * 4)
 
 
@@ -197,7 +192,7 @@ def local_rotations_unity(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
 
 def local_quats_xyzw(vh: VmcHand, angles_rad: np.ndarray) -> np.ndarray:
     """(5, 3, 4) the local rotations as unit quaternions x y z w (Unity's order), w ≥ 0."""
-    return quat_xyzw(local_rotations_unity(vh, angles_rad))
+    return quat_xyzw_from_matrix(local_rotations_unity(vh, angles_rad))
 
 
 def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[bytes]:
@@ -210,18 +205,6 @@ def vmc_messages(vh: VmcHand, angles_rad: np.ndarray, *, time_s: float) -> list[
         msgs.append(encode_message("/VMC/Ext/Bone/Pos", (name, *pos, *quat), types="sfffffff"))
     msgs.append(encode_message("/VMC/Ext/OK", (1,), types="i"))
     return msgs
-
-
-def record_angles_rad(record: dict[str, Any]) -> np.ndarray:
-    """(5, 4) radians from a pose-stream record's ``joints_deg``; NaN where null."""
-    out = np.full((5, 4), np.nan)
-    for i, name in enumerate(DIGITS):
-        joints = record["digits"][name]["joints_deg"]
-        for k, j in enumerate(JOINT_NAMES[name]):
-            v = joints.get(j)
-            if v is not None:
-                out[i, k] = math.radians(float(v))
-    return out
 
 
 class VmcSink:
@@ -261,7 +244,7 @@ class VmcSink:
         return self._udp.address
 
     def send(self, out: LiveOutput) -> None:
-        angles = record_angles_rad(out.record)
+        angles = out.pose.angles_rad()
         ok = np.all(np.isfinite(angles), axis=1)
         self._angles[ok] = angles[ok]
         msgs = vmc_messages(self.hand, self._angles, time_s=time.perf_counter() - self._t0)
