@@ -177,24 +177,6 @@ def test_track_killed_mid_run_leaves_a_valid_stream(
     assert n < FRAMES
 
 
-@pytest.mark.slow
-def test_track_interrupted_closes_the_stream(image_folder: Path, tmp_path: Path) -> None:
-    out = tmp_path / "poses.jsonl"
-    proc = _start_track(image_folder, out)
-    try:
-        _wait_for_lines(proc, out, 10)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    # Ctrl-C ends a run cleanly (the summary, exit 0) or as interrupted (130)
-    assert proc.returncode in (0, 130), err.decode()
-    assert out.read_bytes().endswith(b"\n")  # closed after a whole frame
-    assert 10 <= _check_valid_stream(out) < FRAMES
-
-
 # --------------------------------------------------------------------------- track, killed
 # at a known frame: every frame handed to the file before the kill is in it
 
@@ -268,6 +250,35 @@ def test_track_killed_at_frame_n_has_n_lines(short_folder: Path, tmp_path: Path,
     assert proc.returncode == -signal.SIGKILL
     lines = _check_valid_stream(out)
     assert n - 1 <= lines <= n, (lines, n)
+
+
+def test_track_interrupted_closes_the_stream(short_folder: Path, tmp_path: Path) -> None:
+    """Ctrl-C while frame 10 is being read: a clean stop (exit 0 with the summary, or 130),
+    no traceback, and the stream closed after its 10 whole frames. The source is held there, so the run cannot end by itself first
+    however slow the machine is."""
+    out, mark = tmp_path / "poses.jsonl", tmp_path / "reached"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HELD_SOURCE, "10", str(mark)]
+        + ["track", str(short_folder), "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not mark.exists():
+            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
+            assert time.monotonic() < deadline, "the held source was never reached"
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode in (0, 130), err.decode()
+    assert "Traceback" not in err.decode()
+    assert out.read_bytes().endswith(b"\n")  # closed after a whole frame
+    assert _check_valid_stream(out) == 10
 
 
 def test_a_source_that_fails_before_its_first_frame_keeps_the_old_stream(

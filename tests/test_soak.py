@@ -7,6 +7,8 @@ import json
 import math
 import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -44,10 +46,17 @@ def test_rss_and_fds_are_this_processs(tmp_path: Path) -> None:
     with open(tmp_path / "f", "w"):
         assert open_fds() == before + 1
     assert open_fds() == before
-    grown = process_rss_mb()
-    block = np.ones(64 * 2**20 // 8)  # 64 MiB, touched
-    assert process_rss_mb() - grown > 50.0
-    del block
+    # a fresh process, whose allocator holds no freed pages that could absorb the block
+    code = (
+        "import numpy as np; from imageglove.soak import process_rss_mb as r; "
+        "a = r(); b = np.ones(64 * 2**20 // 8); print(r() - a)"
+    )
+    grown = float(
+        subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, check=True
+        ).stdout
+    )
+    assert 50.0 < grown < 80.0  # a touched 64 MiB block
 
 
 def test_report_formats() -> None:
