@@ -254,8 +254,8 @@ def test_track_killed_at_frame_n_has_n_lines(short_folder: Path, tmp_path: Path,
 
 def test_track_interrupted_closes_the_stream(short_folder: Path, tmp_path: Path) -> None:
     """Ctrl-C while frame 10 is being read: a clean stop (exit 0 with the summary, or 130),
-    no traceback, and the stream closed after its 10 whole frames. The source is held there, so the run cannot end by itself first
-    however slow the machine is."""
+    no traceback, and the stream closed after its 10 whole frames. The source is held
+    there, so the run cannot end by itself first however slow the machine is."""
     out, mark = tmp_path / "poses.jsonl", tmp_path / "reached"
     proc = subprocess.Popen(
         [sys.executable, "-c", _HELD_SOURCE, "10", str(mark)]
