@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from imageglove import estimators
 from imageglove.bench import render_sequence
 from imageglove.camera import CameraModel, default_camera
+from imageglove.cli import main
 from imageglove.cli.common import method_choices
 from imageglove.estimators import (
     DigitEstimate,
@@ -18,6 +21,7 @@ from imageglove.estimators import (
     TrackingPolicy,
 )
 from imageglove.glove import GloveProfile, default_glove
+from imageglove.io.posestream import read_poses
 from imageglove.pipeline import DigitStatus, PalmStatus, Tracker, TrackerOptions
 from pose_regression import GOLDEN, track_clips
 
@@ -78,7 +82,7 @@ def test_a_new_method_is_one_class_and_one_registry_line(monkeypatch: pytest.Mon
     the command line need."""
     monkeypatch.setitem(estimators.ESTIMATORS, "straight", StraightFingers)
     assert method_choices() == ["thesis", "straight", "full"]
-    tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method="straight"))  # type: ignore[arg-type]
+    tracker = Tracker(CAMERA, GLOVE, options=TrackerOptions(method="straight"))
     toy = tracker.estimator
     assert isinstance(toy, StraightFingers) and toy.resets == 1
     assert tracker.marker_detector.track_partial is False  # the policy's, not the default's
@@ -108,6 +112,25 @@ def test_a_new_method_is_one_class_and_one_registry_line(monkeypatch: pytest.Mon
 
     tracker.reset()
     assert toy.resets == 2
+
+
+def test_track_runs_a_registered_method_by_name(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """``imageglove track --method NAME`` needs only the registry line: no ``Method``
+    member, no change to the command."""
+    monkeypatch.setitem(estimators.ESTIMATORS, "straight", StraightFingers)
+    assert (
+        main(["render", "open", "--out", str(tmp_path / "r"), "--frames", "3", "--no-video"]) == 0
+    )
+    out = tmp_path / "poses.jsonl"
+    assert (
+        main(["track", str(tmp_path / "r" / "frames"), "--method", "straight", "--out", str(out)])
+        == 0
+    )
+    poses = list(read_poses(out))
+    assert len(poses) == 3 and {p.method for p in poses} == {"straight"}
+    np.testing.assert_array_equal(poses[0].angles_rad()[1:], np.zeros((4, 4)))
 
 
 def test_pose_streams_are_the_ones_pinned_before_the_split() -> None:

@@ -196,8 +196,7 @@ def track_sequence(
         tracker = Tracker(camera, glove, options=TrackerOptions(method=method))
     elif tracker.options.method is not method:
         raise InputError(
-            f"track_sequence: the tracker runs {tracker.options.method.value!r}, "
-            f"not {method.value!r}"
+            f"track_sequence: the tracker runs {tracker.method!r}, not {method.value!r}"
         )
     else:
         tracker.reset()

@@ -67,7 +67,7 @@ class TrackerOptions:
     ``TrackingPolicy`` asks for them (the full method; the thesis method is run as
     published: no filtering, no prediction)."""
 
-    method: Method = DEFAULT_METHOD
+    method: Method | str = DEFAULT_METHOD
     ccd: CCDOptions = field(default_factory=CCDOptions)
     trajectory_samples: int = 48
     max_gap_mm: float = 20.0
@@ -195,6 +195,11 @@ class Tracker:
     def estimator(self) -> Estimator:
         """The method's estimator (``estimators.ESTIMATORS[options.method]``)."""
         return self._estimator
+
+    @property
+    def method(self) -> str:
+        """The name of the method this tracker runs (its ``estimators.ESTIMATORS`` key)."""
+        return self._method
 
     @property
     def marker_detector(self) -> MarkerDetector:

@@ -295,12 +295,12 @@ def run(a: argparse.Namespace) -> int:
 
     from imageglove.glove import default_glove, load_glove
     from imageglove.live import run_live
-    from imageglove.pipeline import Method, Tracker, TrackerOptions
+    from imageglove.pipeline import Tracker, TrackerOptions
 
     _check(a)
     camera = _camera(a)
     glove = load_glove(a.glove) if a.glove else default_glove()
-    tracker = Tracker(camera, glove, options=TrackerOptions(method=Method(a.method)))
+    tracker = Tracker(camera, glove, options=TrackerOptions(method=a.method))
     cv2.setNumThreads(1)  # tracking is timed and tuned on one core
     # Streams first (servers take a moment to start, and a live camera's frames would go
     # stale meanwhile), then the source, then the files: a port in use or a missing camera
