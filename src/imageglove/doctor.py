@@ -15,12 +15,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import cache
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
 
-from imageglove.camera import CameraModel, default_camera
+from imageglove.camera import CameraModel, camera_for_frames, default_camera
 from imageglove.color import (
     HUE_TOL_DEG,
     MIN_SATURATION,
@@ -32,6 +32,7 @@ from imageglove.color import (
     lut_for,
 )
 from imageglove.colorspace import hsv_from_rgb, hue_distance_deg
+from imageglove.errors import InputError
 from imageglove.geometry import apply_inverse_transform, apply_transform, ray_plane_intersection
 from imageglove.glove import THESIS_CAP_COLORS, GloveProfile, MarkerSpec, default_glove
 from imageglove.hand import DIGITS
@@ -170,6 +171,25 @@ def _plain(value: Any) -> Any:
     )
 
 
+class CheckRecord(TypedDict):
+    """One check as the doctor's JSON writes it (``measured`` already plain JSON)."""
+
+    name: str
+    status: str
+    message: str
+    advice: str
+    measured: dict[str, object]
+
+
+class DiagnosisRecord(TypedDict):
+    """The doctor's JSON: overall status, exit code, verdict and every check."""
+
+    status: str
+    exit_code: int
+    verdict: str
+    checks: list[CheckRecord]
+
+
 @dataclass(frozen=True)
 class Check:
     """One finding.
@@ -201,7 +221,7 @@ class Check:
         text = f"{_LABEL[self.status]} {self.name}: {self.message}"
         return f"{text} — {self.advice}" if self.advice else text
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> CheckRecord:
         return {
             "name": self.name,
             "status": self.status.value,
@@ -257,7 +277,7 @@ class Diagnosis:
     def lines(self) -> list[str]:
         return [c.line() for c in self.checks] + [f"verdict: {self.verdict()}"]
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> DiagnosisRecord:
         return {
             "status": self.status.value,
             "exit_code": self.exit_code,
@@ -366,29 +386,39 @@ def check_camera(camera: CameraModel, *, source: str | None) -> Check:
 def check_resolution(
     camera: CameraModel, width_px: int, height_px: int, *, source: str | None
 ) -> Check:
-    """Whether the camera file is for the frames' size."""
+    """Whether the camera file is for the frames' size, or applies scaled to it (the same
+    aspect ratio: ``camera_for_frames``, as ``track`` decides)."""
     measured = {
         "camera_width_px": camera.width,
         "camera_height_px": camera.height,
         "frame_width_px": int(width_px),
         "frame_height_px": int(height_px),
     }
-    if (camera.width, camera.height) == (width_px, height_px):
-        what = "the camera file" if source else "the assumed default camera"
+    try:
+        # the same decision as track's
+        _, scaling = camera_for_frames(
+            camera, int(width_px), int(height_px), source=source or "the camera file"
+        )
+    except InputError:
         return Check(
             "resolution",
-            Status.OK,
-            f"frames are {width_px}x{height_px}, as {what} expects",
-            "",
+            Status.FAIL,
+            f"the camera file is for {camera.width}x{camera.height} but the frames are "
+            f"{width_px}x{height_px}, another aspect ratio (a cropped or padded image, "
+            "which no scaling undoes); the checks below assume an uncalibrated camera",
+            f"set the webcam to {camera.width}x{camera.height} or a size of the same shape, "
+            f"or calibrate it at {width_px}x{height_px} ('imageglove calibrate camera') and "
+            "pass that file",
             measured,
         )
+    if scaling:
+        return Check("resolution", Status.OK, scaling, "", measured)
+    what = "the camera file" if source else "the assumed default camera"
     return Check(
         "resolution",
-        Status.FAIL,
-        f"the camera file is for {camera.width}x{camera.height} but the frames are "
-        f"{width_px}x{height_px}; the checks below assume an uncalibrated camera",
-        f"set the webcam to {camera.width}x{camera.height}, or calibrate it at "
-        f"{width_px}x{height_px} ('imageglove calibrate camera') and pass that file",
+        Status.OK,
+        f"frames are {width_px}x{height_px}, as {what} expects",
+        "",
         measured,
     )
 
@@ -486,7 +516,7 @@ def check_cap_colors(glove: GloveProfile) -> Check:
         n: "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb))
         for n, rgb in zip(DIGITS, glove.cap_colors_rgb, strict=True)
     }
-    measured: dict[str, Any] = {"cap_colors": hexes}
+    measured: dict[str, object] = {"cap_colors": hexes}
     model = learned_color_model(glove)
     measured["learned_model"] = model is not None
     if model is not None:
@@ -903,7 +933,7 @@ def check_marker(
             for m in seen
             if m.dictionary in _family_of(spec.dictionary) and m.marker_id == spec.marker_id
         ]
-        measured: dict[str, Any] = {
+        measured: dict[str, object] = {
             "found": False,
             "seen": [
                 {"dictionary": m.dictionary, "marker_id": m.marker_id, "side_px": m.side_px}
@@ -1141,7 +1171,7 @@ def check_caps(
     counts = {n: int(c) for n, c in zip(DIGITS, obs.pixel_counts, strict=True)}
     seen = [n for n, s in zip(DIGITS, obs.seen, strict=True) if s]
     missing = [n for n in DIGITS if n not in seen]
-    measured: dict[str, Any] = {
+    measured: dict[str, object] = {
         "seen": seen,
         "missing": missing,
         "area_px": counts,
@@ -1552,8 +1582,9 @@ def diagnose(
             checks.append(no_frames())
         return Diagnosis(tuple(checks))
     resolution = check_resolution(cam, w, h, source=camera_source if given_camera else None)
-    if resolution.status is not Status.OK:
-        cam = default_camera(w, h)
+    cam = (
+        camera_for_frames(cam, w, h)[0] if resolution.status is Status.OK else default_camera(w, h)
+    )
     detector = cap_detector(prof)
     tracker_marker = MarkerDetector(prof.marker, cam)
     records: list[FrameRecord] = []

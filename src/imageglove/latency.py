@@ -21,6 +21,7 @@ import http.client
 import json
 import math
 import multiprocessing
+import signal
 import socket
 import tempfile
 import threading
@@ -29,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
@@ -43,6 +44,60 @@ from imageglove.streams import SinkStats
 
 FORMAT_NAME = "imageglove-latency"
 FORMAT_VERSION = 1
+
+
+class ReceiverCounts(TypedDict, total=False):
+    """What one output's receiver got: always ``received``; ``receiver_error`` when the
+    receiver failed."""
+
+    received: int
+    receiver_error: str
+
+
+class OutputSummary(ReceiverCounts):
+    """One output in the report: what it sent and its latency (ms), then its receiver's
+    counts (added once the receivers stop)."""
+
+    sent: int
+    dropped: int
+    latency_ms_median: float | None
+    latency_ms_p99: float | None
+    latency_ms_max: float | None
+
+
+class ReportConfig(TypedDict):
+    """The run's settings as the report states them."""
+
+    seconds: float
+    fps: float
+    motion: str
+    recording_frames: int
+    seed: int
+    method: str
+    threads: int
+    camera: str
+
+
+class SourceCounts(TypedDict):
+    """The camera source's frames: captured, processed, dropped as stale, and its rate."""
+
+    captured: int
+    processed: int
+    dropped: int
+    capture_fps: float | None
+
+
+class LatencyReport(TypedDict):
+    """The latency bench's report (docs/benchmark.md, "Latency"), written as JSON."""
+
+    format: str
+    version: int
+    config: ReportConfig
+    source: SourceCounts
+    processing_ms_median: float
+    overlay_ms_median: float
+    tracked_fps: float
+    outputs: dict[str, OutputSummary]
 
 
 @dataclass(frozen=True)
@@ -172,7 +227,11 @@ def _receivers_main(conn: Connection) -> None:
     where) a WebSocket client and the two HTTP streams; on "stop", every count back.
 
     A process of its own, as real receivers are: in the tracker's process their reading
-    would compete with tracking for the interpreter lock and slow it."""
+    would compete with tracking for the interpreter lock and slow it.
+
+    Ctrl-C reaches the whole process group; here it is ignored: the parent stops and
+    ends this process (``_end``)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     receivers: list[tuple[_Receiver, Callable[[], None]]] = []
     osc_rx, osc_port, osc_close = _udp_receiver("osc")
     vmc_rx, vmc_port, vmc_close = _udp_receiver("vmc")
@@ -184,7 +243,7 @@ def _receivers_main(conn: Connection) -> None:
     receivers.append(_http_receiver("view-video", view_port, "/video.mjpg", is_unit=_is_jpeg_end))
     conn.send("connected")
     conn.recv()  # "stop"
-    counts: dict[str, dict[str, Any]] = {}
+    counts: dict[str, ReceiverCounts] = {}
     for rx, close in receivers:
         rx.stop(close)
         counts[rx.name] = {"received": rx.received}
@@ -194,16 +253,17 @@ def _receivers_main(conn: Connection) -> None:
     conn.close()
 
 
-def _end(child: Any, conn: Connection) -> None:
-    """Wait for the receivers' process (it ends after "stop"); end it if it hangs."""
-    child.join(10.0)
+def _end(child: Any, conn: Connection, interrupted: list[bool]) -> None:
+    """Wait for the receivers' process (it ends after "stop"); end it if it hangs, or at
+    once after Ctrl-C."""
+    child.join(0.0 if any(interrupted) else 10.0)
     if child.is_alive():
         child.terminate()
         child.join(5.0)
     conn.close()
 
 
-def _summary(stats: SinkStats) -> dict[str, Any]:
+def _summary(stats: SinkStats) -> OutputSummary:
     lat = np.array(stats.latency_ms, dtype=np.float64)
     return {
         "sent": stats.sent,
@@ -216,7 +276,7 @@ def _summary(stats: SinkStats) -> dict[str, Any]:
 
 def run_latency_bench(
     config: LatencyConfig = LatencyConfig(), *, progress: Callable[[str], None] | None = None
-) -> dict[str, Any]:
+) -> LatencyReport:
     """Track ``config.seconds`` of a recording played as a camera with every output on.
 
     Returns the report (docs/benchmark.md, "Latency"): per output ``sent``, ``dropped``,
@@ -252,12 +312,30 @@ def run_latency_bench(
     child = ctx.Process(
         target=_receivers_main, args=(child_conn,), daemon=True, name="imageglove-latency-receivers"
     )
-    child.start()
+    # Ctrl-C goes to the whole process group: the child ignores it from its first
+    # instruction (a disposition it inherits; Python then installs no handler of its own)
+    # and this process ends it
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT)
+    if main_thread:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        child.start()
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, previous or signal.default_int_handler)
     with (
         tempfile.TemporaryDirectory(prefix="imageglove-latency-") as tmp,
         contextlib.ExitStack() as stack,
     ):
-        stack.callback(_end, child, conn)
+        interrupted: list[bool] = []
+        stack.callback(_end, child, conn, interrupted)
+
+        def failed(exc_type: object, *_: object) -> bool:
+            interrupted.append(exc_type is not None)  # then end the receivers at once
+            return False
+
+        stack.push(failed)
         if not conn.poll(30.0):
             raise RuntimeError("the receivers' process did not start")
         osc_port, vmc_port = conn.recv()
@@ -290,9 +368,11 @@ def run_latency_bench(
             draw_overlay=True,
             max_frames=frames,
         )
+        if summary.stopped == "interrupted":
+            raise KeyboardInterrupt  # run_live ends quietly at Ctrl-C; the bench stops
         source = grabber.stats()  # now: the camera goes on capturing while we wait
         time.sleep(0.3)  # the last frames reach the receivers
-        outputs = {
+        outputs: dict[str, OutputSummary] = {
             "file": _summary(sinks[4].stats),
             "osc": _summary(sinks[0].stats),
             "vmc": _summary(sinks[1].stats),
@@ -301,10 +381,13 @@ def run_latency_bench(
             "view-video": _summary(view.video_stats),
         }
         conn.send("stop")
-        counts = conn.recv() if conn.poll(30.0) else {}
+        counts: dict[str, ReceiverCounts] = conn.recv() if conn.poll(30.0) else {}
         for name, got in counts.items():
-            if name in outputs:
-                outputs[name].update(got)
+            if name in outputs:  # in the receiver's order: received, then any error
+                if "received" in got:
+                    outputs[name]["received"] = got["received"]
+                if "receiver_error" in got:
+                    outputs[name]["receiver_error"] = got["receiver_error"]
     return {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
@@ -333,7 +416,7 @@ def run_latency_bench(
     }
 
 
-def format_report(report: dict[str, Any]) -> str:
+def format_report(report: LatencyReport) -> str:
     """The report as a table."""
     src = report["source"]
     lines = [
@@ -365,5 +448,5 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def report_json(report: dict[str, Any]) -> str:
+def report_json(report: LatencyReport) -> str:
     return json.dumps(report, indent=2)

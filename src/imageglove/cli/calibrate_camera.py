@@ -8,7 +8,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -25,7 +25,13 @@ from imageglove.calibrate.camera import (
     write_camera_file,
 )
 from imageglove.camera import CAMERA_FILE_FORMATS
-from imageglove.cli.common import camera_device, nonneg_float, positive_float, positive_int
+from imageglove.cli.common import (
+    camera_device,
+    check_camera_file,
+    nonneg_float,
+    positive_float,
+    positive_int,
+)
 from imageglove.errors import InputError
 
 #: Live capture defaults: views to keep, and the most time to spend collecting them.
@@ -132,6 +138,9 @@ def run(a: argparse.Namespace) -> int:
         raise InputError("give photos of the board (IMAGES...) or --camera N for live capture")
     if not live and (a.views is not None or a.time_limit is not None):
         raise InputError("--views and --time-limit apply to live capture (--camera N) only")
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
+
+    refuse_overwriting_inputs([("--out", a.out)], list(a.images))
     if live:
         result = _calibrate_live(
             a.camera_index,
@@ -152,7 +161,9 @@ def run(a: argparse.Namespace) -> int:
             criteria=criteria,
             drop_outliers=a.drop_outliers,
         )
-    write_camera_file(result, a.out, format=a.format)
+    with atomic_output(a.out, what="camera file") as tmp:
+        write_camera_file(result, tmp, format=a.format)
+        check_camera_file(tmp, result.camera)  # FileStorage reports no full disk
     if a.json:
         print(json.dumps(report_dict(result, a.out), indent=2))
     else:
@@ -248,10 +259,59 @@ def _calibrate_live(
 # --------------------------------------------------------------------------- report
 
 
-def report_dict(r: CameraCalibration, out: Path | None = None) -> dict[str, Any]:
+class ViewReport(TypedDict):
+    """One used view: its board corners found, its reprojection error and edge width
+    (pixels), and whether it was dropped as an outlier."""
+
+    name: str
+    corners: int
+    error_px: float
+    edge_width_px: float
+    outlier: bool
+
+
+class RejectedReport(TypedDict):
+    name: str
+    reason: str
+
+
+class CoverageReport(TypedDict):
+    """How much of the image the board's views covered, and which zones they missed."""
+
+    fraction: float
+    verdict: str
+    missing_zones: list[str]
+    message: str
+
+
+class _ReportOut(TypedDict, total=False):
+    out: str  # the camera file written, when there is one
+
+
+class CameraReport(_ReportOut):
+    """``imageglove calibrate-camera --json`` (pixels; distortion in OpenCV's order)."""
+
+    board: str
+    board_spec: str
+    image_size: list[int]
+    rms_px: float
+    camera_matrix: list[list[float]]
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion_coefficients: list[float]
+    std_intrinsics: list[float]
+    flags: list[str]
+    views: list[ViewReport]
+    rejected: list[RejectedReport]
+    coverage: CoverageReport
+
+
+def report_dict(r: CameraCalibration, out: Path | None = None) -> CameraReport:
     """The report as JSON-ready data (pixels; distortion in OpenCV's order)."""
     cam = r.camera
-    d: dict[str, Any] = {
+    d: CameraReport = {
         "board": r.board.describe(),
         "board_spec": r.board.spec(),
         "image_size": [cam.width, cam.height],
@@ -307,7 +367,10 @@ def format_report(r: CameraCalibration, out: Path | None = None) -> str:
     lines.append(f"RMS reprojection error: {r.rms_px:.3f} px")
     lines.append(r.coverage.message)
     std = r.std_intrinsics
-    pm = (lambda i: f" ± {std[i]:.2f}") if len(std) >= 4 else (lambda i: "")
+
+    def pm(i: int) -> str:
+        return f" ± {std[i]:.2f}" if len(std) >= 4 else ""
+
     lines.append(
         f"camera {cam.width}x{cam.height}: fx {cam.fx:.2f}{pm(0)}, fy {cam.fy:.2f}"
         f"{pm(1)}, cx {cam.cx:.2f}{pm(2)}, cy {cam.cy:.2f}{pm(3)} px"

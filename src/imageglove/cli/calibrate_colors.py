@@ -9,12 +9,15 @@ import shutil
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
 from imageglove.cli.common import add_calibration_arg, positive_int
 from imageglove.errors import InputError
+
+if TYPE_CHECKING:
+    from imageglove.calibrate.colors import ColorCalibration
 
 #: Frames used by default: enough for two folds of held-out testing, quick to process.
 DEFAULT_FRAMES = 8
@@ -80,11 +83,45 @@ def _frames(inputs: list[Path], want: int) -> Iterator[np.ndarray]:
         yield read_image(p)
 
 
-def _report(cal: Any, out: Path) -> dict[str, Any]:
+class CapReport(TypedDict):
+    """One cap in the report: its training pixels, held-out recall and background false
+    positives, and the cap it is nearest to (and confused with)."""
+
+    pixels: int
+    recall: float
+    background_fp: float
+    nearest_cap: str
+    bhattacharyya_nearest: float
+    confused_with: dict[str, float]
+
+
+class SpaceReport(TypedDict):
+    """One candidate colour space's held-out score (``error`` None when infinite)."""
+
+    error: float | None
+    recall_min: float
+    background_fp: float
+
+
+class ColorReport(TypedDict):
+    """``imageglove calibrate-colors --json``: the chosen space, the frames, the paper's
+    white-balance gains, every space's score and every cap's."""
+
+    out: str
+    space: str
+    frames_used: list[int]
+    frames_skipped: list[int]
+    white_balance_gains_rgb: list[float]
+    spaces: dict[str, SpaceReport]
+    caps: dict[str, CapReport]
+    warnings: list[str]
+
+
+def _report(cal: ColorCalibration, out: Path) -> ColorReport:
     from imageglove.hand import DIGITS
 
     chosen = cal.chosen
-    caps = {}
+    caps: dict[str, CapReport] = {}
     for k, name in enumerate(DIGITS):
         others = [j for j in range(len(DIGITS)) if j != k]
         nearest = min(others, key=lambda j: cal.bhattacharyya[k, j])
@@ -119,7 +156,7 @@ def _report(cal: Any, out: Path) -> dict[str, Any]:
     }
 
 
-def _print_text(rep: dict[str, Any]) -> None:
+def _print_text(rep: ColorReport) -> None:
     used, skipped = rep["frames_used"], rep["frames_skipped"]
     print(
         f"calibrate colors: {len(used)} frame(s) used, {len(skipped)} skipped (no palm "
@@ -149,21 +186,30 @@ def run(a: argparse.Namespace) -> int:
 
     glove = load_glove(a.glove)
     camera = load_camera(a.calibration) if a.calibration is not None else default_camera()
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs, same_file
+
     for p in a.inputs:
         if not p.exists():
             raise InputError(f"{p}: no such video file, image folder or image")
-    cal = calibrate_colors(_frames(list(a.inputs), a.frames), camera, glove, max_frames=a.frames)
     out: Path = a.out if a.out is not None else a.glove
-    if out.resolve() == a.glove.resolve():
-        backup = a.glove.with_name(a.glove.name + ".bak")
-        try:
-            shutil.copyfile(a.glove, backup)
-        except OSError as exc:
-            raise InputError(
-                f"{backup}: cannot keep a copy of the profile "
-                f"({exc.strerror}); pass --out to write elsewhere"
-            ) from None
-    save_glove(with_colors(glove, cal.model), out)
+    in_place = same_file(out, a.glove)  # the profile updated, its old version kept as .bak
+    backup = a.glove.with_name(a.glove.name + ".bak")
+    refuse_overwriting_inputs(
+        [("--out", out), ("the backup", backup if in_place else None)],
+        [*a.inputs, a.calibration] + ([] if in_place else [a.glove]),
+    )
+    cal = calibrate_colors(_frames(list(a.inputs), a.frames), camera, glove, max_frames=a.frames)
+    if in_place:
+        with atomic_output(backup, what="copy of the profile") as tmp:
+            try:
+                shutil.copyfile(a.glove, tmp)
+            except OSError as exc:
+                raise InputError(
+                    f"{backup}: cannot keep a copy of the profile "
+                    f"({exc.strerror}); pass --out to write elsewhere"
+                ) from None
+    with atomic_output(out, what="glove profile") as tmp:
+        save_glove(with_colors(glove, cal.model), tmp)
     rep = _report(cal, out)
     if a.json:
         print(json.dumps(rep, indent=2))

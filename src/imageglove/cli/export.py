@@ -54,8 +54,10 @@ def run_bvh(a: argparse.Namespace) -> int:
     from imageglove.errors import InputError
     from imageglove.glove import default_glove, load_glove
     from imageglove.io.bvh import held_palm_poses, tip_mismatch_mm, write_bvh
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
     from imageglove.io.posestream import read_poses
 
+    refuse_overwriting_inputs([("--out", a.out)], [a.poses, a.glove])
     # no hand model: a version-1 file's tips are then its own, which the check needs
     poses = list(read_poses(a.poses))
     glove = load_glove(a.glove) if a.glove else default_glove()
@@ -67,7 +69,8 @@ def run_bvh(a: argparse.Namespace) -> int:
             f"{gap:.1f} mm from that skeleton's; pass the profile used for tracking with "
             "--glove"
         )
-    write_bvh(poses, glove, a.out, fps=a.fps)
+    with atomic_output(a.out, what="BVH file") as tmp:
+        write_bvh(poses, glove, tmp, fps=a.fps)
     _, held = held_palm_poses(poses)
     note = (
         f"; {held} frame{'s' if held != 1 else ''} without a palm pose hold the last pose"
@@ -79,10 +82,13 @@ def run_bvh(a: argparse.Namespace) -> int:
 
 
 def run_csv(a: argparse.Namespace) -> int:
+    from imageglove.io.outputs import atomic_output, refuse_overwriting_inputs
     from imageglove.io.posestream import read_poses
     from imageglove.io.table import COLUMNS, write_csv
 
+    refuse_overwriting_inputs([("--out", a.out)], [a.poses])
     poses = list(read_poses(a.poses))  # all read first: a bad line leaves no CSV
-    n = write_csv(poses, a.out)
+    with atomic_output(a.out, what="CSV table") as tmp:
+        n = write_csv(poses, tmp)
     print(f"wrote {a.out}: {n} rows, {len(COLUMNS)} columns")
     return 0

@@ -153,15 +153,23 @@ def _check(a: argparse.Namespace) -> None:
         raise InputError("--realtime plays INPUT as a camera; a live camera is real time already")
     if not live and not a.input.exists():
         raise InputError(f"{a.input}: no such video file or image folder")
+    from imageglove.io.outputs import refuse_overwriting_inputs
+
+    refuse_overwriting_inputs(
+        [("--out", a.out), ("--video", a.video)], [a.input, a.calibration, a.glove]
+    )
 
 
 @contextlib.contextmanager
-def open_frames(a: argparse.Namespace) -> Iterator[tuple[Any, str, Any]]:
-    """(frames, a one-line description, the grabber or None) for the parsed arguments."""
+def open_frames(
+    a: argparse.Namespace, damaged: list[int] | None = None
+) -> Iterator[tuple[Any, str, Any]]:
+    """(frames, a one-line description, the grabber or None) for the parsed arguments;
+    the numbers of a video's frames that cannot be decoded go to ``damaged``."""
     from imageglove.io.sources import iter_frames
 
     if a.camera is None and not a.realtime:
-        yield iter_frames(a.input, fps=a.fps or 30.0), str(a.input), None
+        yield iter_frames(a.input, fps=a.fps or 30.0, damaged=damaged), str(a.input), None
         return
     from imageglove.io.realtime import Camera, LatestFrameGrabber, ReplayCamera
 
@@ -191,10 +199,12 @@ def _sinks(
 ) -> list[Any]:
     """Open the streams (``files=False``) or the files (``files=True``) the arguments ask
     for; each is closed by ``stack``."""
+    from imageglove.streams.files import closer
+
     sinks: list[Any] = []
 
     def opened(sink: Any) -> Any:
-        stack.callback(sink.close)
+        stack.push(closer(sink))
         sinks.append(sink)
         return sink
 
@@ -245,6 +255,24 @@ def _sinks(
     return sinks
 
 
+def _camera(a: argparse.Namespace) -> Any:
+    """The camera model: the calibration (or an uncalibrated webcam) for a recording's
+    frame size, decided as ``doctor`` decides it (``camera_for_frames``)."""
+    from imageglove.camera import camera_for_frames, default_camera, load_camera
+    from imageglove.io.sources import first_frame_size
+
+    camera = load_camera(a.calibration) if a.calibration else None
+    if a.camera is not None:  # a live camera: its frames must have the calibration's size
+        return camera if camera is not None else default_camera()
+    width, height = first_frame_size(a.input, fps=a.fps or 30.0)
+    if camera is None:
+        return default_camera(width, height)
+    camera, note = camera_for_frames(camera, width, height, source=str(a.calibration))
+    if note:
+        print(note, file=sys.stderr)
+    return camera
+
+
 def _warn_exposure(host: str, sinks: list[Any]) -> None:
     """One line when the WebSocket or the view listens beyond this computer."""
     from imageglove.streams.access import exposure_warning
@@ -265,22 +293,25 @@ def _warn_exposure(host: str, sinks: list[Any]) -> None:
 def run(a: argparse.Namespace) -> int:
     import cv2
 
-    from imageglove.camera import default_camera, load_camera
     from imageglove.glove import default_glove, load_glove
     from imageglove.live import run_live
-    from imageglove.pipeline import Method, Tracker, TrackerOptions
+    from imageglove.pipeline import Tracker, TrackerOptions
 
     _check(a)
-    camera = load_camera(a.calibration) if a.calibration else default_camera()
+    camera = _camera(a)
     glove = load_glove(a.glove) if a.glove else default_glove()
-    tracker = Tracker(camera, glove, options=TrackerOptions(method=Method(a.method)))
+    tracker = Tracker(camera, glove, options=TrackerOptions(method=a.method))
     cv2.setNumThreads(1)  # tracking is timed and tuned on one core
     # Streams first (servers take a moment to start, and a live camera's frames would go
     # stale meanwhile), then the source, then the files: a port in use or a missing camera
     # must not truncate an existing pose stream.
+    damaged: list[int] = []
     with contextlib.ExitStack() as streams:
         sinks = _sinks(a, camera, glove, streams, files=False)
-        with open_frames(a) as (frames, description, grabber), contextlib.ExitStack() as files:
+        with (
+            open_frames(a, damaged) as (frames, description, grabber),
+            contextlib.ExitStack() as files,
+        ):
             sinks += _sinks(a, camera, glove, files, files=True)
             if grabber is not None:
                 print(f"tracking {description}; Ctrl-C stops", file=sys.stderr)
@@ -293,8 +324,20 @@ def run(a: argparse.Namespace) -> int:
                 draw_overlay=bool(a.video) or a.view is not None,
                 max_frames=a.frames,
             )
+            if damaged:
+                # a failed run: the annotated video is discarded, the pose stream keeps
+                # the frames that were read (it is streamed)
+                from imageglove.io.sources import damage_message
+
+                total = summary.frames + len(damaged) if summary.stopped == "end of input" else 0
+                kept = f"; --out holds the {summary.frames} frames read" if a.out else ""
+                raise InputError(damage_message(a.input, damaged, total) + kept)
             source = None if grabber is None else grabber.stats()
             ended = None if grabber is None else grabber.ended_reason
+            if a.realtime and ended and " failed after " in ended:
+                # the recording could not be read to its end (a damaged video): the
+                # grabber says so instead of raising; a failed run all the same
+                raise InputError(ended)
     lines = [
         f"tracked {summary.frames} frames from {description} "
         f"({summary.processing_ms_median:.1f} ms each, median)"
