@@ -185,7 +185,9 @@ def test_track_killed_mid_run_leaves_a_valid_stream(
 #: for, the first ``n`` have been tracked and sent to every sink; the script then marks
 #: the moment and waits to be killed.
 _HELD_SOURCE = """
-import sys, time
+import signal, sys, time
+# Ctrl-C as from a terminal, even where this test runs with SIGINT ignored (a background job)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 import imageglove.io.sources as sources
 from imageglove.cli import main
 
@@ -275,6 +277,8 @@ def test_track_interrupted_closes_the_stream(short_folder: Path, tmp_path: Path)
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if proc.stderr is not None:
+            proc.stderr.close()
     assert proc.returncode in (0, 130), err.decode()
     assert "Traceback" not in err.decode()
     assert out.read_bytes().endswith(b"\n")  # closed after a whole frame

@@ -191,6 +191,10 @@ def kit(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 # --------------------------------------------------------------------------- the rows
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @dataclass(frozen=True)
 class Case:
     """One row: ``args`` with ``{name}`` for the kit's inputs and ``{o}`` for the row's own
@@ -352,10 +356,10 @@ add(
     ),
     Case(
         T,
-        "frames of the wrong size (320x240)",
+        "frames of 320x240 and no calibration (a webcam of that size is assumed)",
         ("track", "{small}", "--out", "{o}/p.jsonl"),
-        2,
-        existing=("p.jsonl",),
+        0,
+        check=_poses_ok(CLIP_FRAMES),
     ),
     Case(
         T,
@@ -507,7 +511,7 @@ for name, exit_, why in (
     ("cam_pp_out_yaml", 2, CAMERA_OWNER),
     ("cam_size_yaml", 2, ""),
     ("cam_fisheye_yaml", 2, CAMERA_OWNER),
-    ("cam_320_yaml", 2, ""),
+    ("cam_320_yaml", 0, ""),  # 320x240 of the same aspect: scaled to the 640x480 frames
 ):
     add(
         Case(
@@ -1601,8 +1605,15 @@ def _subprocess(case: Case, argv: list[str], o: Path) -> tuple[int, str, str]:
         return p.returncode, p.stdout.decode(), p.stderr.decode()
     assert case.how == "sigint"
     # Ctrl-C reaches the whole process group: a session of its own, signalled as one
+    # as from a terminal: Ctrl-C delivered, even when this test runs where SIGINT is
+    # ignored (a background job), which its children would otherwise inherit
     proc = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(), start_new_session=True
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=_env(),
+        start_new_session=True,
+        preexec_fn=_default_sigint,
     )
     try:
         out_file = o / "p.jsonl"
@@ -1621,6 +1632,9 @@ def _subprocess(case: Case, argv: list[str], o: Path) -> tuple[int, str, str]:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+        for pipe in (proc.stdout, proc.stderr):
+            if pipe is not None:
+                pipe.close()
     time.sleep(0.5)
     left = [pid for pid in _session(proc.pid) if _alive(pid)]
     assert not left, f"processes left running after Ctrl-C: {left}"
