@@ -227,29 +227,10 @@ def test_track_killed_at_frame_n_has_n_lines(short_folder: Path, tmp_path: Path,
     """A kill -9 after frame ``n`` was sent finds ``n`` lines (at most one lost): every
     frame is flushed as it is written, not when a buffer fills (one line is about 1.4 kB,
     a buffer 8 kB), and not at close."""
-    out, mark = tmp_path / "poses.jsonl", tmp_path / "reached"
+    out = tmp_path / "poses.jsonl"
     out.write_text("an older stream\n")
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _HELD_SOURCE, str(n), str(mark)]
-        + ["track", str(short_folder), "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    try:
-        deadline = time.monotonic() + 120
-        while not mark.exists():
-            assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
-            assert time.monotonic() < deadline, "the held source was never reached"
-            time.sleep(0.01)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        if proc.stderr is not None:
-            proc.stderr.close()
-    assert proc.returncode == -signal.SIGKILL
+    code, _ = _signal_held_track(short_folder, out, n, signal.SIGKILL)
+    assert code == -signal.SIGKILL
     lines = _check_valid_stream(out)
     assert n - 1 <= lines <= n, (lines, n)
 
@@ -258,10 +239,21 @@ def test_track_interrupted_closes_the_stream(short_folder: Path, tmp_path: Path)
     """Ctrl-C while frame 10 is being read: a clean stop (exit 0 with the summary, or 130),
     no traceback, and the stream closed after its 10 whole frames. The source is held
     there, so the run cannot end by itself first however slow the machine is."""
-    out, mark = tmp_path / "poses.jsonl", tmp_path / "reached"
+    out = tmp_path / "poses.jsonl"
+    code, err = _signal_held_track(short_folder, out, 10, signal.SIGINT)
+    assert code in (0, 130), err
+    assert "Traceback" not in err
+    assert out.read_bytes().endswith(b"\n")  # closed after a whole frame
+    assert _check_valid_stream(out) == 10
+
+
+def _signal_held_track(folder: Path, out: Path, n: int, signum: signal.Signals) -> tuple[int, str]:
+    """Run track on ``folder`` with its source held at frame ``n``, send ``signum`` once it
+    is held, and return the exit code and stderr."""
+    mark = out.with_name("reached")
     proc = subprocess.Popen(
-        [sys.executable, "-c", _HELD_SOURCE, "10", str(mark)]
-        + ["track", str(short_folder), "--out", str(out)],
+        [sys.executable, "-c", _HELD_SOURCE, str(n), str(mark)]
+        + ["track", str(folder), "--out", str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
@@ -271,7 +263,7 @@ def test_track_interrupted_closes_the_stream(short_folder: Path, tmp_path: Path)
             assert proc.poll() is None, proc.stderr.read().decode() if proc.stderr else ""
             assert time.monotonic() < deadline, "the held source was never reached"
             time.sleep(0.01)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -279,10 +271,7 @@ def test_track_interrupted_closes_the_stream(short_folder: Path, tmp_path: Path)
             proc.wait()
         if proc.stderr is not None:
             proc.stderr.close()
-    assert proc.returncode in (0, 130), err.decode()
-    assert "Traceback" not in err.decode()
-    assert out.read_bytes().endswith(b"\n")  # closed after a whole frame
-    assert _check_valid_stream(out) == 10
+    return proc.returncode, err.decode()
 
 
 def test_a_source_that_fails_before_its_first_frame_keeps_the_old_stream(
