@@ -30,17 +30,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any, TypedDict
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import cv2
 import numpy as np
 
-from imageglove.camera import default_camera
-from imageglove.glove import default_glove
+from imageglove.camera import CameraModel, default_camera
+from imageglove.glove import GloveProfile, default_glove
 from imageglove.io.realtime import LatestFrameGrabber, ReplayCamera
 from imageglove.live import run_live
 from imageglove.pipeline import Method, Tracker, TrackerOptions
 from imageglove.streams import SinkStats
+
+if TYPE_CHECKING:
+    from imageglove.bench import RenderedSequence
 
 FORMAT_NAME = "imageglove-latency"
 FORMAT_VERSION = 1
@@ -274,6 +277,28 @@ def _summary(stats: SinkStats) -> OutputSummary:
     }
 
 
+def replay_setup(
+    motion: str,
+    recording_frames: int,
+    seed: int,
+    fps: float,
+    method: Method,
+    progress: Callable[[str], None] | None = None,
+) -> tuple[CameraModel, GloveProfile, RenderedSequence, Tracker]:
+    """What the live benchmarks (latency, soak) play and track: the default camera and
+    glove, ``recording_frames`` rendered frames of ``motion`` at ``fps``, and a tracker for
+    ``method``; OpenCV set to one thread, as the timed tracking runs."""
+    from imageglove.bench import render_sequence
+
+    camera, glove = default_camera(), default_glove()
+    cv2.setNumThreads(1)
+    if progress:
+        progress(f"rendering {recording_frames} frames of '{motion}'")
+    seq = render_sequence(motion, camera, glove, frames=recording_frames, seed=seed, fps=fps)
+    tracker = Tracker(camera, glove, options=TrackerOptions(method=method))
+    return camera, glove, seq, tracker
+
+
 def run_latency_bench(
     config: LatencyConfig = LatencyConfig(), *, progress: Callable[[str], None] | None = None
 ) -> LatencyReport:
@@ -284,7 +309,6 @@ def run_latency_bench(
     got; the source's captured, processed and dropped frames; processing and overlay
     times.
     """
-    from imageglove.bench import render_sequence
     from imageglove.streams.files import PoseFileSink
     from imageglove.streams.osc import OscSink
     from imageglove.streams.vmc import VmcSink
@@ -293,19 +317,9 @@ def run_latency_bench(
 
     if not (math.isfinite(config.seconds) and config.seconds > 0):
         raise ValueError(f"seconds must be positive, got {config.seconds}")
-    camera, glove = default_camera(), default_glove()
-    cv2.setNumThreads(1)
-    if progress:
-        progress(f"rendering {config.recording_frames} frames of '{config.motion}'")
-    seq = render_sequence(
-        config.motion,
-        camera,
-        glove,
-        frames=config.recording_frames,
-        seed=config.seed,
-        fps=config.fps,
+    camera, glove, seq, tracker = replay_setup(
+        config.motion, config.recording_frames, config.seed, config.fps, config.method, progress
     )
-    tracker = Tracker(camera, glove, options=TrackerOptions(method=config.method))
     frames = int(round(config.seconds * config.fps))
     ctx = multiprocessing.get_context("spawn")
     conn, child_conn = ctx.Pipe()

@@ -31,16 +31,14 @@ from dataclasses import asdict, dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any, TypedDict
 
-import cv2
 import numpy as np
 
-from imageglove.camera import default_camera
 from imageglove.errors import InputError
-from imageglove.glove import default_glove
 from imageglove.io.realtime import LatestFrameGrabber, ReplayCamera
 from imageglove.io.sources import Frame
+from imageglove.latency import replay_setup
 from imageglove.live import run_live
-from imageglove.pipeline import Method, Tracker, TrackerOptions
+from imageglove.pipeline import Method
 
 FORMAT_NAME = "imageglove-soak"
 FORMAT_VERSION = 1
@@ -282,7 +280,6 @@ def run_soak(
     InputError
         Not on Linux (no ``/proc/self``), or a duration that is not positive.
     """
-    from imageglove.bench import render_sequence
     from imageglove.streams.websocket import WebSocketSink
     from imageglove.view.server import LiveView
 
@@ -292,19 +289,9 @@ def run_soak(
         value = getattr(config, name)
         if not (math.isfinite(value) and value > 0):
             raise InputError(f"bench-soak: {name} must be a positive number, got {value}")
-    camera, glove = default_camera(), default_glove()
-    cv2.setNumThreads(1)
-    if progress:
-        progress(f"rendering {config.recording_frames} frames of '{config.motion}'")
-    seq = render_sequence(
-        config.motion,
-        camera,
-        glove,
-        frames=config.recording_frames,
-        seed=config.seed,
-        fps=config.fps,
+    camera, glove, seq, tracker = replay_setup(
+        config.motion, config.recording_frames, config.seed, config.fps, config.method, progress
     )
-    tracker = Tracker(camera, glove, options=TrackerOptions(method=config.method))
     report = SoakReport(config=config)
     frames = [0]
     ctx = multiprocessing.get_context("spawn")
